@@ -2,32 +2,12 @@
 
 from __future__ import annotations
 
-import functools
-import sys
 from pathlib import Path
 
 import click
-from rich.markup import escape
 
-from ._shared.errors import PocketreflError
+from ._shared.cli import friendly as _friendly
 from ._shared.progress import console
-
-
-def _friendly(fn):
-    """Turn a PocketreflError into a one-line message and a non-zero exit, no traceback."""
-
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        try:
-            return fn(*args, **kwargs)
-        except PocketreflError as e:
-            console.print(f"[bold red]error:[/] {escape(str(e))}", soft_wrap=True)
-            sys.exit(e.exit_code)
-        except KeyboardInterrupt:
-            console.print("[bold red]interrupted[/]: no partial output was left behind")
-            sys.exit(130)
-
-    return wrapper
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -162,6 +142,8 @@ def reconstruct(capture, out, resolution, k, no_align, no_repair, search, no_pro
     console.print(result.timings.table())
     console.print(f"SVBRDF written to [bold]{result.path}[/]")
 
+
+# Commands that live beside their stage (one line each; keep them sorted).
 
 if __name__ == "__main__":  # pragma: no cover
     main()

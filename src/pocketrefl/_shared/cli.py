@@ -1,0 +1,37 @@
+"""Helpers shared by the command-line commands of every stage."""
+
+from __future__ import annotations
+
+import functools
+import sys
+
+from rich.markup import escape
+
+from .errors import PocketreflError
+from .progress import console
+
+__all__ = ["friendly"]
+
+
+def friendly(fn):
+    """Turn a PocketreflError into a one-line message and a non-zero exit, no traceback.
+
+    Wrap every click command with it (below the click decorators)::
+
+        @click.command()
+        @friendly
+        def export(...): ...
+    """
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except PocketreflError as e:
+            console.print(f"[bold red]error:[/] {escape(str(e))}", soft_wrap=True)
+            sys.exit(e.exit_code)
+        except KeyboardInterrupt:
+            console.print("[bold red]interrupted[/]: no partial output was left behind")
+            sys.exit(130)
+
+    return wrapper
