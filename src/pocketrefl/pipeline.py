@@ -8,8 +8,10 @@ maps (``svbrdf``).
 
 from __future__ import annotations
 
+import hashlib
 import os
-from dataclasses import dataclass, field
+import shutil
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +30,7 @@ from .capture.spec import load_capture
 from .chart import Chart, load_chart
 from .reconstruct.neighbourhoods import candidate_neighbourhoods
 from .reconstruct.solve import SolveResult, solve_pixels
+from .scale.run import TileParams, choose_tile_size, solve_tiled
 from .svbrdf import SVBRDF, save
 
 __all__ = [
@@ -153,6 +156,28 @@ def _solve_chunked(a, B, R, B_sat, R_sat, nb, bar) -> SolveResult:
     )
 
 
+def _chart_key(cal: Calibrated, ref: int, *options: Any) -> tuple[Any, ...]:
+    """What the chart side of :func:`reconstruct_samples` depends on, as a hashable key."""
+    h = hashlib.sha256()
+    for x in (cal.tiles, cal.tiles_match, cal.tiles_valid, cal.frame_valid):
+        h.update(np.ascontiguousarray(x).tobytes())
+    return (h.hexdigest(), ref, tuple(cal.tile_names), options)
+
+
+def _chart_side(chart, cal, ref, align, band, k, n_candidates, seed):
+    """The chart tiles aligned to the reference, a, B, B_sat (Eqs. 12-13), the neighbourhoods."""
+    if align:
+        tiles_al = align_batch(
+            cal.tiles_match[ref], cal.tiles_match, cal.tiles, flags=~cal.tiles_valid, band=band
+        )
+    else:
+        tiles_al = _identity_alignment(cal.tiles, ~cal.tiles_valid)
+    a, B, B_sat, _ = normalized_responses(chart, tiles_al.warped, tiles_al.flags, cal.tile_names)
+    B0 = np.where(B_sat, 0.0, B)
+    nb = candidate_neighbourhoods(B0, k=min(k, len(B)), samples=n_candidates, seed=seed)
+    return tiles_al, a, B, B_sat, nb
+
+
 def reconstruct_samples(
     samples,
     chart: Chart,
@@ -167,6 +192,7 @@ def reconstruct_samples(
     timings: Timings | None = None,
     progress: bool = True,
     overwrite_samples: bool = False,
+    chart_cache: dict[Any, Any] | None = None,
 ) -> tuple[SolveResult, dict[str, Any]]:
     """Calibrate, align and reconstruct sampled sequences (method.md §4–6).
 
@@ -180,6 +206,11 @@ def reconstruct_samples(
     (:func:`~pocketrefl.calibrate.calibrate.calibrate` with ``overwrite``): no second
     ``(P, T, 3)`` array, but ``samples.target`` no longer holds the linear samples afterwards.
     :func:`reconstruct` does it (it keeps no samples); the results are the same either way.
+
+    ``chart_cache``: a dict that keeps the chart side (the aligned tiles, a, B, the candidate
+    neighbourhoods) between calls on samples of the same capture, e.g. the tiles of one map
+    (:mod:`pocketrefl.scale`); it is keyed by the calibrated tile sequences and the options, so
+    a hit returns what the call would compute.
     """
     if search not in SEARCH_METHODS:
         raise InputError(
@@ -207,11 +238,21 @@ def reconstruct_samples(
         console.print(f"canonical reference: [bold]{cal.tile_names[ref]}[/]")
     with progress_bar(progress) as bar:
         with timings.stage("align", P + len(cal.tile_names)):
+            key = (
+                None
+                if chart_cache is None
+                else _chart_key(cal, ref, align, band, k, n_candidates, seed)
+            )
+            if key is not None and key in chart_cache:
+                tiles_al, a, B, B_sat, nb = chart_cache[key]
+            else:
+                tiles_al, a, B, B_sat, nb = _chart_side(
+                    chart, cal, ref, align, band, k, n_candidates, seed
+                )
+                if key is not None:
+                    chart_cache[key] = (tiles_al, a, B, B_sat, nb)
             if align:
                 ref_signal = cal.tiles_match[ref]
-                tiles_al = align_batch(
-                    ref_signal, cal.tiles_match, cal.tiles, flags=~cal.tiles_valid, band=band
-                )
                 if search == "grid":
                     task = bar.add_task("align", total=P)
                     target_al = align_grid(
@@ -235,14 +276,9 @@ def reconstruct_samples(
                         "align",
                     )
             else:
-                tiles_al = _identity_alignment(cal.tiles, ~cal.tiles_valid)
                 target_al = _identity_alignment(cal.target, ~cal.target_valid)
         with timings.stage("reconstruct", P):
-            a, B, B_sat, _ = normalized_responses(
-                chart, tiles_al.warped, tiles_al.flags, cal.tile_names
-            )
             B0 = np.where(B_sat, 0.0, B)
-            nb = candidate_neighbourhoods(B0, k=min(k, len(B)), samples=n_candidates, seed=seed)
             sol = _solve_chunked(a, B0, target_al.warped, B_sat, target_al.flags, nb, bar)
     diag = {
         "reference": cal.tile_names[ref],
@@ -274,6 +310,10 @@ def reconstruct(
     search: str = "grid",
     progress: bool = True,
     extra_files=None,
+    tile_size: int | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    resume: bool = True,
 ) -> ReconstructResult:
     """Reconstruct the SVBRDF of a capture folder (formats.md) and write it to ``out``.
 
@@ -299,29 +339,49 @@ def reconstruct(
     search
         ``"grid"`` (default; banded about the neighbours' warps, full search where the band
         binds) or ``"full"`` (every texel searched in full, as the paper).
+    tile_size, workers, scheduler, resume
+        Tiled run (:mod:`pocketrefl.scale`, docs/scale.md; the maps are bit for bit those of
+        the in-memory run): tiles of ``tile_size`` texels (a multiple of 8); default: tiles of
+        128 only when the samples would not fit in 1 GiB (or with ``workers``/``scheduler``).
+        ``workers``: a local Dask cluster of that many worker processes; ``scheduler``: the
+        address of a ``dask.distributed`` scheduler. A tiled run with ``out`` keeps its work
+        beside it and, with ``resume``, a rerun with the same arguments finishes what is left.
+        Tiled diagnostics hold the chart side only (no ``calibrated``, ``target_positions``).
     """
     timings = Timings()
     with timings.stage("load"):
         cap = load_capture(capture)
         chart = load_chart(cap.chart_spec)
-    with timings.stage("sample"):
-        samples = sample_capture(cap, chart=chart, resolution=resolution, progress=progress)
+    tile = choose_tile_size(cap, resolution, tile_size, workers, scheduler)
+    params = TileParams(k, n_candidates, align, repair, seed, band, search)
+    work = None
+    if tile is None:
+        with timings.stage("sample"):
+            samples = sample_capture(cap, chart=chart, resolution=resolution, progress=progress)
+        timings.items["sample"] = (samples.target.shape[1], "frames")
+        sol, diag = reconstruct_samples(
+            samples,
+            chart,
+            **asdict(params),
+            timings=timings,
+            progress=progress,
+            overwrite_samples=True,
+        )
+    else:
+        sol, diag, samples, work = solve_tiled(
+            cap,
+            chart,
+            out=out,
+            resolution=resolution,
+            tile_size=tile,
+            params=params,
+            workers=workers,
+            scheduler=scheduler,
+            resume=resume,
+            timings=timings,
+            progress=progress,
+        )
     n_frames = samples.target.shape[1]
-    timings.items["sample"] = (n_frames, "frames")
-    sol, diag = reconstruct_samples(
-        samples,
-        chart,
-        k=k,
-        n_candidates=n_candidates,
-        align=align,
-        repair=repair,
-        seed=seed,
-        band=band,
-        search=search,
-        timings=timings,
-        progress=progress,
-        overwrite_samples=True,
-    )
     ry, rx = samples.resolution
     valid = sol.neighbourhood.reshape(ry, rx) >= 0
     residual = np.where(valid, sol.residual_relative.reshape(ry, rx), np.nan).astype(np.float32)
@@ -356,4 +416,6 @@ def reconstruct(
         with timings.stage("write"):
             sv.metadata["timings"] = timings.as_dict()
             path = save(sv, out, extra_files=extra_files)
+    if work is not None:
+        shutil.rmtree(work, ignore_errors=True)
     return ReconstructResult(sv, path, timings, diag["reference"], diag["neighbourhoods"], diag)

@@ -26,7 +26,7 @@ channels) over all frames; that frame is then dropped from the passes.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import cv2
 import numpy as np
@@ -47,6 +47,7 @@ from .spec import Capture, Pass
 
 __all__ = [
     "Samples",
+    "SampleSink",
     "LightOff",
     "sample_capture",
     "robust_mean",
@@ -243,11 +244,19 @@ class _TileSampler:
 
 
 class _ColumnBlock:
-    """Frames' target samples gathered, then written column-block-wise into ``(P, T, ...)``."""
+    """Frames' target samples gathered, then written column-block-wise into ``(P, T, ...)``
+    (or handed to a :class:`SampleSink`)."""
 
-    def __init__(self, target: NDArray[np.float32], target_sat: NDArray[np.bool_], k: int):
-        self.target, self.target_sat = target, target_sat
-        P = target.shape[0]
+    def __init__(
+        self,
+        target: NDArray[np.float32],
+        target_sat: NDArray[np.bool_],
+        k: int,
+        sink: SampleSink | None = None,
+        P: int | None = None,
+    ):
+        self.target, self.target_sat, self.sink = target, target_sat, sink
+        P = target.shape[0] if P is None else P
         self.rects = np.empty((max(k, 1), P, 3), dtype=np.float32)
         self.rsats = np.empty((max(k, 1), P), dtype=np.bool_)
         self.slots: list[int] = []
@@ -264,7 +273,10 @@ class _ColumnBlock:
         self.n += 1
 
     def flush(self) -> None:
-        if self.slots:
+        if self.slots and self.sink is not None:
+            slots = np.array(self.slots, dtype=np.int64)
+            self.sink.write(self.rects[slots], self.rsats[slots], np.array(self.cols, np.int64))
+        elif self.slots:
             _kernels.scatter_columns(
                 self.target,
                 self.target_sat,
@@ -274,6 +286,26 @@ class _ColumnBlock:
                 np.array(self.cols, dtype=np.int64),
             )
         self.slots, self.cols, self.n = [], [], 0
+
+
+class SampleSink(Protocol):
+    """Where :func:`sample_capture` puts the target samples instead of ``(P, T, 3)`` arrays.
+
+    ``start`` is called once before the pass with the map's ``(R_y, R_x)`` and the number of
+    columns ``T_all``; ``write`` receives blocks of columns in increasing column order:
+    ``rect`` ``(n, P, 3)`` float32 and ``sat`` ``(n, P)`` bool of columns ``cols`` ``(n,)``
+    (indices into the columns of the passes, the light-off frame included). ``finish``
+    receives the ``(T_all,)`` mask of the columns kept (False only at a detected light-off
+    frame) once every block is written.
+    """
+
+    def start(self, resolution: tuple[int, int], n_columns: int) -> None: ...
+
+    def write(
+        self, rect: NDArray[np.float32], sat: NDArray[np.bool_], cols: NDArray[np.int64]
+    ) -> None: ...
+
+    def finish(self, keep: NDArray[np.bool_]) -> None: ...
 
 
 def _need_corners(c: Any, capture: Capture, fld: str) -> NDArray[np.float64]:
@@ -305,6 +337,7 @@ def sample_capture(
     resolution: int | tuple[int, int] | None = None,
     progress: bool = True,
     inset: float = TILE_INSET,
+    sink: SampleSink | None = None,
 ) -> Samples:
     """Sample a capture in one streaming pass over its frames (method.md §4, step 1).
 
@@ -321,6 +354,12 @@ def sample_capture(
         Show one rich progress bar over the frames.
     inset
         Fraction of each tile's size left out on every side.
+    sink
+        Optional :class:`SampleSink` that receives the target samples block by block (e.g. the
+        tile store of :mod:`pocketrefl.scale.store`); the returned ``target`` and
+        ``target_saturated`` are then empty ``(0, T, 3)`` and ``(0, T)`` arrays, and memory
+        stays bounded whatever the capture size. The values the sink gets are bit for bit the
+        ones the arrays would hold.
 
     Returns
     -------
@@ -424,14 +463,17 @@ def sample_capture(
     needed |= set(range(n_all)) if light_off is None else {light_off}
     T = len(cols)
 
-    target = np.empty((P, T, 3), dtype=np.float32)
-    target_sat = np.zeros((P, T), dtype=np.bool_)
+    P_kept = P if sink is None else 0
+    target = np.empty((P_kept, T, 3), dtype=np.float32)
+    target_sat = np.zeros((P_kept, T), dtype=np.bool_)
     tvals = np.empty((n_t, T, 3), dtype=np.float32)
     tsat = np.zeros((n_t, T), dtype=np.bool_)
     lamb = chart.index(chart.lambertian.name)
     off: tuple[float, int, NDArray[np.float32], NDArray[np.float32]] | None = None
     k_block = min(_BLOCK_FRAMES, T, max(1, _BLOCK_BYTES // (13 * P)))
-    block = _ColumnBlock(target, target_sat, k_block)
+    block = _ColumnBlock(target, target_sat, k_block, sink, P)
+    if sink is not None:
+        sink.start(res, T)
     seen = 0
 
     from rich.progress import Progress
@@ -464,6 +506,7 @@ def sample_capture(
 
     frame_indices = np.array([f for f, _ in cols], dtype=np.int64)
     pass_ids = np.array([k for _, k in cols], dtype=np.int32)
+    keep = np.ones(T, dtype=np.bool_)
     if light_off is None:
         keep = frame_indices != off[1]
         if not keep.any():
@@ -477,6 +520,8 @@ def sample_capture(
         tvals = _drop_columns(tvals, keep)
         tsat = _drop_columns(tsat, keep)
         frame_indices, pass_ids = frame_indices[keep], pass_ids[keep]
+    if sink is not None:
+        sink.finish(keep)
 
     return Samples(
         target=target,
