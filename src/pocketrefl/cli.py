@@ -8,6 +8,7 @@ import click
 
 from ._shared.cli import friendly as _friendly
 from ._shared.progress import console
+from .scale._cli import scale_kwargs, scale_options
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -123,9 +124,10 @@ def simulate(out, width, height, frames, seed, target, materials, chart, video, 
     help="DTW search: 'full' searches every texel (the paper); 'grid' searches a band about "
     "the neighbouring texels' warps, in full where that band binds.",
 )
+@scale_options
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @_friendly
-def reconstruct(capture, out, resolution, k, no_align, no_repair, search, no_progress):
+def reconstruct(capture, out, resolution, k, no_align, no_repair, search, no_progress, **scale):
     """Reconstruct an SVBRDF from a capture folder (capture.json, formats.md)."""
     from .pipeline import reconstruct as run
 
@@ -138,12 +140,16 @@ def reconstruct(capture, out, resolution, k, no_align, no_repair, search, no_pro
         repair=not no_repair,
         search=search,
         progress=not no_progress,
+        **scale_kwargs(**scale),
     )
     console.print(result.timings.table())
     console.print(f"SVBRDF written to [bold]{result.path}[/]")
 
 
 # Commands that live beside their stage (one line each; keep them sorted).
+from .scale._cli import batch  # noqa: E402
+
+main.add_command(batch)
 
 if __name__ == "__main__":  # pragma: no cover
     main()
