@@ -25,8 +25,8 @@ from .align.dtw import AlignResult, align_batch
 from .align.grid import align_grid
 from .brdf.split import split
 from .calibrate.calibrate import Calibrated, calibrate, matching_signal
+from .capture.autodetect import capture_files, resolve_capture
 from .capture.sample import sample_capture
-from .capture.spec import load_capture
 from .chart import Chart, load_chart
 from .reconstruct.neighbourhoods import candidate_neighbourhoods
 from .reconstruct.solve import SolveResult, solve_pixels
@@ -350,7 +350,7 @@ def reconstruct(
     """
     timings = Timings()
     with timings.stage("load"):
-        cap = load_capture(capture)
+        cap = resolve_capture(capture, out, progress=progress)  # a video; corners from markers
         chart = load_chart(cap.chart_spec)
     tile = choose_tile_size(cap, resolution, tile_size, workers, scheduler)
     params = TileParams(k, n_candidates, align, repair, seed, band, search)
@@ -415,7 +415,7 @@ def reconstruct(
     if out is not None:
         with timings.stage("write"):
             sv.metadata["timings"] = timings.as_dict()
-            path = save(sv, out, extra_files=extra_files)
+            path = save(sv, out, extra_files=capture_files(cap, extra_files))
     if work is not None:
         shutil.rmtree(work, ignore_errors=True)
     return ReconstructResult(sv, path, timings, diag["reference"], diag["neighbourhoods"], diag)

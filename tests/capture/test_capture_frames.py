@@ -128,7 +128,7 @@ def test_video_that_cannot_be_opened(tmp_path):
     assert "clip.mp4" in str(e.value) and "cannot open" in str(e.value)
 
 
-def test_10bit_video_reads_as_16bit_and_early_stop(tmp_path):
+def test_10bit_video_reads_its_own_codes_and_early_stop(tmp_path):
     import av
 
     if "ffv1" not in av.codecs_available:
@@ -147,8 +147,9 @@ def test_10bit_video_reads_as_16bit_and_early_stop(tmp_path):
         for p in s.encode():
             c.mux(p)
     src = VideoFrames(path)
-    assert len(src) == 3 and src.dtype == np.uint16 and src.max_code == 65535
-    np.testing.assert_allclose([img.mean() for _, img in src], levels, rtol=0.04)
+    # 10-bit codes as they are (0 … 1023, issue 6): rgb48le's 16-bit levels are ~64 x them
+    assert len(src) == 3 and src.dtype == np.uint16 and src.max_code == 1023
+    np.testing.assert_allclose([img.mean() for _, img in src], np.divide(levels, 64), rtol=0.04)
     src._n = 5  # the container promises more frames than it holds
     with pytest.raises(InputError, match="stops early: 3 frames decoded, 5 expected"):
         list(src)

@@ -6,8 +6,14 @@
   lowest number present, with no gap allowed; frame index 0 is the first file;
 * ``frames`` with a glob (``frames/*.png``): the matching files in natural order (numbers inside
   names compare as numbers);
-* ``video``: decoded with PyAV (FFmpeg), as rgb24 (8-bit) or rgb48le (more than 8 bits per
-  component). Frames are used as decoded: no rotation metadata is applied.
+* ``video``: decoded with PyAV (FFmpeg), any container and codec it reads (MP4/MOV, H.264,
+  HEVC, ...). 8-bit video gives uint8 frames (rgb24, ``max_code`` 255); 9- to 16-bit video
+  (e.g. ``yuv420p10le``) gives uint16 frames of its own code values (``gbrp10le``: 0 … 1023
+  for 10 bits, so ``max_code`` is 1023 and the default saturation level 1022). The display
+  rotation (the stream's display-matrix side data, or a legacy ``rotate`` tag) is applied, so
+  frames come upright as a player shows them. Frames are numbered in the order the decoder
+  gives them, whatever their timestamps (variable frame rate is fine), and counted by demuxing
+  the whole file (a header's frame count is not trusted).
 
 Iterating yields ``(index, rgb)`` with ``rgb`` an ``(H, W, 3)`` uint8 or uint16 array of *code
 values* (sRGB or whatever the camera wrote; not linear). Only one frame is held at a time.
@@ -297,7 +303,16 @@ def _printf_files(pattern: str) -> list[Path]:
 
 
 class VideoFrames(FrameSource):
-    """Frames decoded from a video file with PyAV."""
+    """Frames decoded from a video file with PyAV, upright, in decoding order.
+
+    Attributes
+    ----------
+    bits
+        Bits per component of the decoded stream (8, 10, 12, ...).
+    rotation
+        Clockwise rotation in degrees (0, 90, 180 or 270) applied to every decoded frame to
+        show it upright (the display matrix; formats written by phones carry it).
+    """
 
     def __init__(self, path: str | Path) -> None:
         import av
@@ -309,29 +324,54 @@ class VideoFrames(FrameSource):
                 if not c.streams.video:
                     raise InputError("the file has no video stream", file=self.path)
                 s = c.streams.video[0]
-                w, h = int(s.codec_context.width), int(s.codec_context.height)
-                fmt = s.codec_context.format
-                bits = max((comp.bits for comp in fmt.components), default=8) if fmt else 8
-                n = int(s.frames or 0)
-                if n <= 0:
-                    n = sum(1 for p in c.demux(s) if p.size)
+                first = next(iter(c.decode(s)), None)
+                legacy = s.metadata.get("rotate")
+            with av.open(self.path) as c:  # count by demuxing: headers may lie (VFR, edits)
+                s = c.streams.video[0]
+                n = sum(1 for p in c.demux(s) if p.size)
         except InputError:
             raise
         except (av.FFmpegError, OSError, ValueError) as e:
             raise InputError(
                 f"cannot open the video: {e}",
                 file=self.path,
-                hint="Give a video FFmpeg can decode (e.g. H.264 MP4)",
+                hint="Give a video FFmpeg can decode (e.g. H.264 or HEVC in MP4/MOV)",
             ) from None
-        if w <= 0 or h <= 0 or n <= 0:
-            raise InputError("the video has no frames", file=self.path)
+        if first is None or n <= 0:
+            raise InputError(
+                "the video has no decodable frame",
+                file=self.path,
+                hint="The file may be truncated or empty; re-export it",
+            )
+        fmt = first.format
+        self.bits = max((comp.bits for comp in fmt.components), default=8)
+        self.rotation = _display_rotation(first, legacy)
+        h, w = int(first.height), int(first.width)
+        if self.rotation in (90, 270):
+            h, w = w, h
         self.shape = (h, w, 3)
         self._n = n
-        self._format = "rgb48le" if bits > 8 else "rgb24"
-        self.dtype = np.dtype(np.uint16 if bits > 8 else np.uint8)
+        self._format = "gbrp16le" if self.bits > 10 else ("gbrp10le" if self.bits > 8 else "rgb24")
+        self.dtype = np.dtype(np.uint16 if self.bits > 8 else np.uint8)
+
+    @property
+    def max_code(self) -> int:
+        """The top code value: ``2**bits - 1`` for 9 or 10 bits (their own codes), else the
+        dtype's maximum (8 bits: 255; more than 10 bits are scaled to 16: 65535)."""
+        if 8 < self.bits <= 10:
+            return (1 << self.bits) - 1
+        return int(np.iinfo(self.dtype).max)
 
     def __len__(self) -> int:
         return self._n
+
+    def _upright(self, frame: Any) -> NDArray[Any]:
+        img = frame.to_ndarray(format=self._format)
+        if self._format == "gbrp10le" and self.bits < 10:
+            img = img >> (10 - self.bits)
+        if self.rotation:
+            img = np.rot90(img, k=-self.rotation // 90)
+        return np.ascontiguousarray(img, dtype=self.dtype)
 
     def frames(self, indices: Iterable[int] | None = None) -> Iterator[tuple[int, NDArray[Any]]]:
         av = self._av
@@ -350,19 +390,22 @@ class VideoFrames(FrameSource):
                         break
                     if wanted is not None and i not in wanted:
                         continue
-                    img = frame.to_ndarray(format=self._format)
+                    img = self._upright(frame)
                     if img.shape != self.shape:
                         raise InputError(
                             f"video frame {i} is {img.shape[1]} x {img.shape[0]}, the first "
                             f"frame {self.shape[1]} x {self.shape[0]}",
                             file=self.path,
+                            hint="The frame size must not change during the capture",
                         )
-                    yield i, np.ascontiguousarray(img, dtype=self.dtype)
+                    yield i, img
         except InputError:
             raise
         except (av.FFmpegError, OSError, ValueError) as e:
             raise InputError(
-                f"cannot decode the video after frame {i}: {e}", file=self.path
+                f"cannot decode the video after frame {i}: {e}",
+                file=self.path,
+                hint="The file may be damaged; re-export it",
             ) from None
         if i < last:
             raise InputError(
@@ -370,6 +413,22 @@ class VideoFrames(FrameSource):
                 file=self.path,
                 hint="The file may be truncated; re-export it",
             )
+
+
+def _display_rotation(frame: Any, legacy: str | None) -> int:
+    """Clockwise degrees (0, 90, 180, 270) that show ``frame`` upright.
+
+    FFmpeg's display matrix angle (PyAV ``VideoFrame.rotation``) is counter-clockwise, so the
+    frame is turned clockwise by its negative; a legacy ``rotate`` stream tag is clockwise.
+    """
+    ccw = float(getattr(frame, "rotation", 0) or 0)
+    cw = -ccw if ccw else 0.0
+    if not cw and legacy:
+        try:
+            cw = float(legacy)
+        except ValueError:
+            cw = 0.0
+    return int(round(cw / 90.0)) % 4 * 90
 
 
 def open_frames(capture: Any) -> FrameSource:
@@ -382,7 +441,7 @@ def open_frames(capture: Any) -> FrameSource:
 
     Returns
     -------
-    A frame source: ``len()``, ``shape`` (H, W, 3), ``dtype``, ``max_code`` (255 or 65535),
+    A frame source: ``len()``, ``shape`` (H, W, 3), ``dtype``, ``max_code`` (255, 1023, 65535),
     and iteration yielding ``(index, rgb)`` code-value arrays one at a time.
     """
     if capture.video is not None:

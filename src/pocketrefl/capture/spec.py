@@ -38,6 +38,8 @@ __all__ = [
 ]
 
 FORMAT = "pocketrefl-capture/1"
+VIDEO_SUFFIXES = (".mp4", ".mov", ".m4v", ".mkv", ".avi", ".webm", ".mts", ".3gp")
+"""File suffixes :func:`load_capture` reads as a bare video (no ``capture.json``)."""
 LIGHT_MOTIONS = ("x", "y")
 _PRINTF = re.compile(r"%(0?)(\d*)d")
 
@@ -539,15 +541,22 @@ def load_capture(folder_or_json: str | os.PathLike[str]) -> Capture:
 
     Returns
     -------
-    The :class:`Capture`, paths resolved against the file's folder. Checks made here: format
-    version, exactly one of ``video``/``frames`` and that they exist, field types, corner
-    shapes / finiteness / convexity, the response curve (and its CSV), the chart file's
-    existence. Checks that need the frames (corners inside the image, passes within the frame
-    count, frame sizes) are made when the frames are opened or sampled.
+    The :class:`Capture`, paths resolved against the file's folder. A video file (a suffix
+    of :data:`VIDEO_SUFFIXES`) gives a bare capture of it: the chart beside it or the default
+    one, no corners, light-off frame or passes (see
+    :func:`pocketrefl.capture.autodetect.resolve_capture`, which completes it). Checks made
+    here: format version, exactly one of ``video``/``frames`` and that they exist, field
+    types, corner shapes / finiteness / convexity, the response curve (and its CSV), the
+    chart file's existence. Checks that need the frames (corners inside the image, passes
+    within the frame count, frame sizes) are made when the frames are opened or sampled.
     """
     p = Path(folder_or_json)
     if p.is_dir():
         p = p / "capture.json"
+    if p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES:  # a bare video (capture/autodetect)
+        from .autodetect import capture_from_video
+
+        return capture_from_video(p)[0]
     p = p.resolve()
     d = read_json(
         p, what="capture file", hint="Pass a capture folder holding capture.json (formats.md)"

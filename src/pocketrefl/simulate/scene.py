@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from .._shared.errors import InputError
 from ..brdf import Lambert
 from ..chart import Chart, chart_from_dict
+from .markers import MarkerLayer
 from .targets import SVBRDFTarget, Target
 
 __all__ = ["Scene", "default_chart", "BASE_ALBEDO", "DEFAULT_GAP_MM"]
@@ -132,6 +133,8 @@ class Scene:
     def __post_init__(self) -> None:
         if not (np.isfinite(self.gap_mm) and self.gap_mm >= 0):
             raise InputError("gap_mm must be >= 0", field="gap_mm", value=self.gap_mm)
+        # printed ArUco markers (simulate/markers.py); None keeps the table and frames as before
+        self.markers = MarkerLayer.from_chart(self.chart, self.chart_origin, self.target_origin)
         self._packed, self._names, self._kinds = self._table()
 
     # geometry ------------------------------------------------------------------------------
@@ -190,6 +193,11 @@ class Scene:
                 ) from None
             names.append(f"chart:{t.name}")
             kinds.append(KIND_CHART)
+        self.marker_offset = len(rows)  # grey levels of the printed markers, if any
+        for k, a in enumerate(self.markers.levels if self.markers is not None else []):
+            rows.append(Lambert(np.full(3, a)).pack())
+            names.append(f"marker:{k}")
+            kinds.append(KIND_BASE)
         return np.ascontiguousarray(np.stack(rows)), names, np.array(kinds)
 
     @property

@@ -1,0 +1,406 @@
+"""ArUco markers of the chart and the target card: detection over many frames, homographies.
+
+The marker layout is the chart file's (``docs/formats.md``, "## Chart"): ``markers`` on the
+chart card (corners in the chart's mm frame) and ``target_card.markers`` around the target's
+window (corners in the target's mm frame), each ``{"id", "dictionary", "corners_mm"}`` with the
+corners in OpenCV's order (the printed marker's top-left, top-right, bottom-right,
+bottom-left). :func:`marker_layout` reads only those fields.
+
+:func:`detect_markers` runs ``cv2.aruco.ArucoDetector`` (sub-pixel corner refinement) on many
+frames of the capture spread over its length; small frames are upsampled first so that a
+marker's cells span a few pixels. A marker seen through a mirror (a front camera's mirrored
+video, or the simulator, whose world is the mirror image of the printed card: see
+``docs/capture.md``) is found in the horizontally flipped frame; its corners still correspond
+to ``corners_mm`` one to one. :func:`fit_markers` then
+
+1. drops, per marker, the frames whose corners lie more than ``OUTLIER_PX`` (or 4 robust
+   standard deviations) from the per-corner median over frames, and averages the rest;
+2. fits each surface's homography (mm → px) to all its markers' corners by least squares
+   (RANSAC first when it has 3 or more markers, dropping a marker that disagrees);
+3. checks that the camera did not move: the median corner displacement of each frame from the
+   average position must stay under ``MOVE_PX``.
+
+Image positions follow conventions.md: (0, 0) is the top-left corner of the top-left pixel.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from .._shared.errors import InputError
+
+__all__ = [
+    "MarkerSpec",
+    "MarkerLayout",
+    "Detections",
+    "MarkerFit",
+    "marker_layout",
+    "detect_in_image",
+    "detect_markers",
+    "fit_markers",
+    "DETECT_FRAMES",
+    "OUTLIER_PX",
+    "MOVE_PX",
+]
+
+DETECT_FRAMES = 40
+"""Frames examined for markers, spread evenly over the capture."""
+OUTLIER_PX = 1.5
+"""A frame's detection of a marker is an outlier beyond this distance from the median (px)."""
+MOVE_PX = 1.5
+"""The camera moved when frames' markers shift by more than this from their average (px)."""
+MIN_DETECT_PX = 900
+"""Frames are upsampled until their longer side has at least this many pixels for detection."""
+_UNIT = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+
+
+@dataclass
+class MarkerSpec:
+    """One printed marker: its id, dictionary, surface (``"chart"`` / ``"target"``), corners."""
+
+    id: int
+    dictionary: str
+    surface: str
+    corners_mm: NDArray[np.float64]
+
+
+@dataclass
+class MarkerLayout:
+    """The markers of a chart file and the target card's window (``None`` without a card)."""
+
+    markers: list[MarkerSpec]
+    window_mm: NDArray[np.float64] | None = None
+
+    def on(self, surface: str) -> list[MarkerSpec]:
+        return [m for m in self.markers if m.surface == surface]
+
+    @property
+    def ids(self) -> list[int]:
+        return [m.id for m in self.markers]
+
+    @property
+    def dictionaries(self) -> list[str]:
+        return sorted({m.dictionary for m in self.markers})
+
+
+def _parse(entries: Any, surface: str, where: str, file: Any) -> list[MarkerSpec]:
+    if not isinstance(entries, list):
+        raise InputError("markers must be a list", file=file, field=where, value=entries)
+    out = []
+    for i, m in enumerate(entries):
+        f = f"{where}[{i}]"
+        if not isinstance(m, dict) or not {"id", "dictionary", "corners_mm"} <= set(m):
+            raise InputError(
+                "a marker needs 'id', 'dictionary' and 'corners_mm'", file=file, field=f, value=m
+            )
+        try:
+            c = np.asarray(m["corners_mm"], dtype=np.float64)
+        except (TypeError, ValueError):
+            c = np.zeros(0)
+        if c.shape != (4, 2) or not np.all(np.isfinite(c)):
+            raise InputError(
+                "corners_mm must be 4 finite corners [x, y] (OpenCV order)",
+                file=file,
+                field=f"{f}.corners_mm",
+                value=m["corners_mm"],
+            )
+        mid = m["id"]
+        if isinstance(mid, bool) or not isinstance(mid, (int, np.integer)) or mid < 0:
+            raise InputError("a marker id is a non-negative integer", file=file, field=f, value=mid)
+        _dictionary(str(m["dictionary"]), file=file, field=f"{f}.dictionary")
+        out.append(MarkerSpec(int(mid), str(m["dictionary"]), surface, c))
+    return out
+
+
+def marker_layout(chart: Any) -> MarkerLayout:
+    """The marker layout of a chart (``markers``, ``target_card``); empty when it has none."""
+    d = chart.to_dict()
+    file = getattr(chart, "path", None)
+    found = _parse(d.get("markers") or [], "chart", "markers", file)
+    card = d.get("target_card")
+    window = None
+    if card is not None:
+        if not isinstance(card, dict):
+            raise InputError("target_card must be an object", file=file, field="target_card")
+        found += _parse(card.get("markers") or [], "target", "target_card.markers", file)
+        w = card.get("window_mm")
+        if w is not None:
+            try:
+                window = np.asarray(w, dtype=np.float64)
+            except (TypeError, ValueError):
+                window = np.zeros(0)
+            if window.shape != (2,) or not np.all(np.isfinite(window) & (window > 0)):
+                raise InputError(
+                    "window_mm must be [W, H], two positive numbers",
+                    file=file,
+                    field="target_card.window_mm",
+                    value=w,
+                )
+    ids = [m.id for m in found]
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        raise InputError(
+            "marker ids must be unique across the chart and the target card",
+            file=file,
+            field="markers",
+            value=dup,
+        )
+    return MarkerLayout(found, window)
+
+
+def _dictionary(name: str, *, file: Any = None, field: str | None = None) -> Any:
+    code = getattr(cv2.aruco, name, None) if name.startswith("DICT_") else None
+    if not isinstance(code, int):
+        raise InputError(
+            "unknown ArUco dictionary",
+            file=file,
+            field=field,
+            value=name,
+            hint="Use an OpenCV predefined dictionary name such as DICT_4X4_50",
+        )
+    return cv2.aruco.getPredefinedDictionary(code)
+
+
+def _detector(name: str) -> Any:
+    p = cv2.aruco.DetectorParameters()
+    p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    return cv2.aruco.ArucoDetector(_dictionary(name), p)
+
+
+def _grey(img: NDArray[Any]) -> NDArray[np.uint8]:
+    """8-bit grey of an RGB code-value frame, stretched to its 99.5th percentile."""
+    g = img.astype(np.float32).mean(axis=2)
+    top = float(np.percentile(g, 99.5))
+    if top <= 0:
+        return np.zeros(g.shape, np.uint8)
+    return np.clip(g * (255.0 / top), 0, 255).astype(np.uint8)
+
+
+def detect_in_image(
+    img: NDArray[Any], dictionaries: Iterable[str], *, scale: int | None = None
+) -> dict[int, tuple[NDArray[np.float64], bool]]:
+    """Markers found in one RGB frame: ``{id: ((4, 2) corners px, mirrored)}``.
+
+    Corners are in OpenCV's order of the printed marker, in this project's pixel convention;
+    ``mirrored`` is True for a marker found in the horizontally flipped frame. ``scale`` is the
+    upsampling factor (default: enough for a longer side of ``MIN_DETECT_PX``).
+    """
+    g = _grey(img)
+    h, w = g.shape
+    s = max(1, math.ceil(MIN_DETECT_PX / max(h, w))) if scale is None else int(scale)
+    big = cv2.resize(g, (w * s, h * s), interpolation=cv2.INTER_CUBIC) if s > 1 else g
+    out: dict[int, tuple[NDArray[np.float64], bool]] = {}
+    for mirrored in (False, True):
+        im = cv2.flip(big, 1) if mirrored else big
+        for name in dictionaries:
+            corners, ids, _ = _detector(name).detectMarkers(im)
+            if ids is None:
+                continue
+            for c, i in zip(corners, ids.ravel(), strict=True):
+                p = (np.asarray(c, np.float64).reshape(4, 2) + 0.5) / s  # to pixel-corner origin
+                if mirrored:
+                    p[:, 0] = w - p[:, 0]
+                if int(i) not in out:
+                    out[int(i)] = (p, mirrored)
+    return out
+
+
+@dataclass
+class Detections:
+    """Markers found in each examined frame: ``found[frame] = {id: ((4, 2) px, mirrored)}``."""
+
+    frames: list[int]
+    found: dict[int, dict[int, tuple[NDArray[np.float64], bool]]]
+    image_shape: tuple[int, int]
+
+    def seen(self) -> dict[int, int]:
+        """Marker id → number of frames it was found in."""
+        n: dict[int, int] = {}
+        for f in self.found.values():
+            for i in f:
+                n[i] = n.get(i, 0) + 1
+        return n
+
+
+def detect_markers(
+    src: Any, layout: MarkerLayout, *, n_frames: int = DETECT_FRAMES, progress: bool = False
+) -> Detections:
+    """Detect the layout's markers in ``n_frames`` frames spread evenly over ``src``.
+
+    Parameters
+    ----------
+    src
+        A :class:`~pocketrefl.capture.frames.FrameSource`.
+    layout
+        The chart's marker layout (:func:`marker_layout`).
+    n_frames
+        Frames examined (all of them if the capture is shorter).
+    """
+    n = len(src)
+    idx = sorted({int(round(v)) for v in np.linspace(0, n - 1, min(n_frames, n))})
+    dicts = layout.dictionaries
+    wanted = set(layout.ids)
+    found: dict[int, dict[int, tuple[NDArray[np.float64], bool]]] = {}
+    for i, det in src.map(lambda _, img: detect_in_image(img, dicts), idx):
+        found[i] = {k: v for k, v in det.items() if k in wanted}
+    return Detections(idx, found, (int(src.shape[0]), int(src.shape[1])))
+
+
+@dataclass
+class MarkerFit:
+    """Homographies (mm → px) of the chart and the target found from their markers.
+
+    Attributes
+    ----------
+    chart_homography, target_homography
+        ``(3, 3)``; ``None`` for a surface whose markers were not found.
+    chart_corners_px, target_corners_px
+        ``(4, 2)`` image corners (0, 0), (W, 0), (W, H), (0, H) of each surface's mm frame.
+    corners
+        Marker id → ``(4, 2)`` averaged image corners of the inlier frames.
+    found, missing
+        Ids of the layout's markers that were / were not found (in enough frames).
+    rejected
+        Ids found but left out of a homography (they disagreed with the others).
+    residual_px
+        Per surface, the RMS distance of its markers' corners from the fitted homography.
+    drift_px
+        ``(F,)`` median distance of each examined frame's corners from their averages.
+    mirrored
+        The markers were seen mirrored (see the module docstring).
+    """
+
+    chart_homography: NDArray[np.float64] | None
+    target_homography: NDArray[np.float64] | None
+    chart_corners_px: NDArray[np.float64] | None
+    target_corners_px: NDArray[np.float64] | None
+    corners: dict[int, NDArray[np.float64]]
+    found: list[int]
+    missing: list[int]
+    rejected: list[int]
+    residual_px: dict[str, float]
+    frames: list[int]
+    drift_px: NDArray[np.float64]
+    mirrored: bool = False
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def moved(self) -> bool:
+        """Whether the camera moved: more than a tenth of the frames drift beyond MOVE_PX."""
+        d = self.drift_px[np.isfinite(self.drift_px)]
+        return bool(d.size and np.mean(d > MOVE_PX) > 0.1)
+
+
+def _robust_average(stack: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Mean of the inlier frames of ``(F, 4, 2)`` corner detections, and the inlier mask."""
+    med = np.median(stack, axis=0)
+    dev = np.linalg.norm(stack - med, axis=2).max(axis=1)
+    mad = float(np.median(np.abs(dev - np.median(dev)))) * 1.4826
+    keep = dev <= max(OUTLIER_PX, 4.0 * mad) if len(stack) > 2 else np.ones(len(stack), bool)
+    keep &= dev <= 4 * OUTLIER_PX
+    if not keep.any():
+        keep = dev == dev.min()
+    return stack[keep].mean(axis=0), keep
+
+
+def _fit_surface(
+    specs: list[MarkerSpec], corners: dict[int, NDArray[np.float64]]
+) -> tuple[NDArray[np.float64] | None, list[int], float]:
+    have = [m for m in specs if m.id in corners]
+    if not have:
+        return None, [], math.nan
+    mm = np.concatenate([m.corners_mm for m in have]).astype(np.float64)
+    px = np.concatenate([corners[m.id] for m in have]).astype(np.float64)
+    rejected: list[int] = []
+    if len(have) >= 3:
+        _, mask = cv2.findHomography(mm, px, cv2.RANSAC, 2.0)
+        if mask is not None:
+            per = mask.reshape(len(have), 4).all(axis=1)
+            if per.sum() >= 2 and not per.all():
+                rejected = [m.id for m, ok in zip(have, per, strict=True) if not ok]
+                have = [m for m, ok in zip(have, per, strict=True) if ok]
+                mm = np.concatenate([m.corners_mm for m in have])
+                px = np.concatenate([corners[m.id] for m in have])
+    H, _ = cv2.findHomography(mm, px, 0)
+    if H is None:
+        return None, rejected, math.nan
+    p = np.c_[mm, np.ones(len(mm))] @ H.T
+    res = float(np.sqrt(np.mean(np.sum((p[:, :2] / p[:, 2:] - px) ** 2, axis=1))))
+    return H / H[2, 2], rejected, res
+
+
+def _frame_corners(H: NDArray[np.float64], size_mm: NDArray[np.float64]) -> NDArray[np.float64]:
+    w, h = (float(v) for v in size_mm)
+    c = np.array([[0, 0, 1], [w, 0, 1], [w, h, 1], [0, h, 1]], dtype=np.float64) @ H.T
+    return c[:, :2] / c[:, 2:]
+
+
+def fit_markers(
+    det: Detections,
+    layout: MarkerLayout,
+    chart_size_mm: Any,
+    target_size_mm: Any,
+    *,
+    min_frames: int = 3,
+) -> MarkerFit:
+    """Average each marker's detections and fit the chart's and the target's homographies.
+
+    Parameters
+    ----------
+    det
+        :func:`detect_markers`' result.
+    layout
+        The marker layout.
+    chart_size_mm, target_size_mm
+        ``(W, H)`` of the chart and of the target (the card's window).
+    min_frames
+        A marker counts as found when it was detected in at least this many frames (or in
+        all of them, for fewer examined frames).
+    """
+    need = min(min_frames, len(det.frames))
+    seen = det.seen()
+    corners: dict[int, NDArray[np.float64]] = {}
+    inl: dict[int, dict[int, bool]] = {}
+    votes = [0, 0]
+    for m in layout.markers:
+        if seen.get(m.id, 0) < need:
+            continue
+        frames = [f for f in det.frames if m.id in det.found[f]]
+        stack = np.stack([det.found[f][m.id][0] for f in frames])
+        for f in frames:
+            votes[int(det.found[f][m.id][1])] += 1
+        corners[m.id], keep = _robust_average(stack)
+        inl[m.id] = dict(zip(frames, keep.tolist(), strict=True))
+    Hc, rej_c, res_c = _fit_surface(layout.on("chart"), corners)
+    Ht, rej_t, res_t = _fit_surface(layout.on("target"), corners)
+    drift = np.full(len(det.frames), np.nan)
+    for k, f in enumerate(det.frames):
+        d = [
+            np.linalg.norm(det.found[f][i][0] - corners[i], axis=1).mean()
+            for i in det.found[f]
+            if i in corners
+        ]
+        if d:
+            drift[k] = float(np.median(d))
+    found = sorted(corners)
+    return MarkerFit(
+        chart_homography=Hc,
+        target_homography=Ht,
+        chart_corners_px=None if Hc is None else _frame_corners(Hc, np.asarray(chart_size_mm)),
+        target_corners_px=None if Ht is None else _frame_corners(Ht, np.asarray(target_size_mm)),
+        corners=corners,
+        found=found,
+        missing=sorted(set(layout.ids) - set(found)),
+        rejected=rej_c + rej_t,
+        residual_px={"chart": res_c, "target": res_t},
+        frames=list(det.frames),
+        drift_px=drift,
+        mirrored=votes[1] > votes[0],
+    )
