@@ -85,6 +85,8 @@ class Renderer:
         wo = camera.eye - pts
         wo /= np.linalg.norm(wo, axis=1, keepdims=True)
         mat = scene.surface_at(pts[:, :2])
+        if scene.markers is not None:  # printed ArUco markers, antialiased (simulate/markers.py)
+            mat = scene.markers.overlay(mat, camera, scene.marker_offset, scene.base_albedo)
         P = scene.packed
         self.P = np.ascontiguousarray(P)
         self.width = np.ascontiguousarray(np.maximum(P[:, 7], 1e-3))
