@@ -128,7 +128,8 @@ def simulate(out, width, height, frames, seed, target, materials, chart, video, 
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @_friendly
 def reconstruct(capture, out, resolution, k, no_align, no_repair, search, no_progress, **scale):
-    """Reconstruct an SVBRDF from a capture folder (capture.json, formats.md)."""
+    """Reconstruct an SVBRDF from a capture folder (capture.json, formats.md) or a video
+    (the chart and the target found from their markers; docs/capture.md)."""
     from .pipeline import reconstruct as run
 
     result = run(
@@ -147,6 +148,9 @@ def reconstruct(capture, out, resolution, k, no_align, no_repair, search, no_pro
 
 
 # Commands that live beside their stage (one line each; keep them sorted).
+from .capture._cli import inspect  # noqa: E402
+
+main.add_command(inspect)
 from .scale._cli import batch  # noqa: E402
 
 main.add_command(batch)
