@@ -14,24 +14,10 @@ import argparse
 import json
 
 import numpy as np
-from scipy.optimize import nnls
 
 from pocketrefl.brdf import get_material, load_database
-from pocketrefl.brdf.metrics import max_albedo
 from pocketrefl.chart import load_chart
-from pocketrefl.validate.errors import Metric
-
-
-def span_errors(chart, materials, max_angle_deg=None):
-    m = Metric(chart, max_angle_deg=max_angle_deg)
-    A = m.Phi * np.sqrt(m.W / m.D)[:, None]
-    out = {}
-    for mat in materials:
-        brdf = mat.brdf()
-        rho = brdf.eval(m.wi, m.wo) * np.sqrt(m.W / m.D)[:, None]
-        res2 = [nnls(A, rho[:, c])[1] ** 2 for c in range(3)]
-        out[mat.name] = float(np.sqrt(np.mean(res2)) / max_albedo(brdf))
-    return out
+from pocketrefl.validate.errors import span_errors
 
 
 def main() -> None:
@@ -45,8 +31,9 @@ def main() -> None:
     mats = (
         [get_material(n) for n in args.materials.split(",")] if args.materials else load_database()
     )
-    full = span_errors(chart, mats)
-    e80 = span_errors(chart, mats, max_angle_deg=80)
+    brdfs = {m.name: m.brdf() for m in mats}
+    full = span_errors(chart, brdfs)
+    e80 = span_errors(chart, brdfs, max_angle_deg=80)
     print(f"{'material':28s} {'whole %':>9s} {'θ≤80° %':>9s}  on chart")
     for mat in mats:
         print(

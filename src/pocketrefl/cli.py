@@ -151,9 +151,15 @@ def reconstruct(capture, out, resolution, k, no_align, no_repair, search, no_pro
 from .capture._cli import inspect  # noqa: E402
 
 main.add_command(inspect)
+from .chart._cli import chart  # noqa: E402
+
+main.add_command(chart)
 from .scale._cli import batch  # noqa: E402
 
 main.add_command(batch)
+from .validate._cli import validate  # noqa: E402
+
+main.add_command(validate)
 
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -81,6 +81,9 @@ class Sensor:
         Highlight protection darkens by at most this factor below the centre-weighted rule.
     ae_lag
         Fraction of the log-exposure error corrected per frame (first-order lag; 1 = instant).
+    exposure_jitter
+        Standard deviation of an independent per-frame log-exposure error (0 = none, the
+        default): an auto-exposure that hunts from frame to frame.
     awb_lag, awb_strength
         Per-frame fraction and strength (exponent of the grey-world gains) of auto-white-balance.
     awb_wander
@@ -100,6 +103,7 @@ class Sensor:
     highlight_key: float = 1.5
     max_protect: float = 4.0
     ae_lag: float = 0.15
+    exposure_jitter: float = 0.0
     awb_lag: float = 0.05
     awb_strength: float = 0.5
     awb_wander: float = 0.05
@@ -116,6 +120,7 @@ class Sensor:
             ("max_protect", 1.0, 1e6),
             ("highlight_key", 1e-4, 100.0),
             ("ae_lag", 0.0, 1.0),
+            ("exposure_jitter", 0.0, 1.0),
             ("awb_lag", 0.0, 1.0),
             ("awb_strength", 0.0, 1.0),
             ("awb_wander", 0.0, 0.5),
@@ -198,6 +203,9 @@ class SensorRun:
         self.wb = np.full((n, 3), np.nan)
         self.meter = np.full(n, np.nan)
         self._log_e: float | None = None
+        self._jitter = self.sensor.exposure_jitter * np.random.default_rng(
+            [int(self.seed), 0x717E]
+        ).standard_normal(n)
         self._log_wb: NDArray[np.float64] | None = None
 
     def _targets(self, rad: NDArray[np.float32]) -> tuple[float, float, NDArray[np.float64]]:
@@ -229,7 +237,7 @@ class SensorRun:
             self._log_e += s.ae_lag * (le - self._log_e)
             self._log_wb = self._log_wb + s.awb_lag * (lwb - self._log_wb)
         self.meter[frame] = m
-        self.exposure[frame] = float(np.exp(self._log_e))
+        self.exposure[frame] = float(np.exp(self._log_e + self._jitter[frame]))
         self.wb[frame] = np.exp(self._log_wb) * self._wander[frame]
 
     def copy_state(self, src: int, dst: int) -> None:

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from .._shared.errors import InputError
 from ..brdf.metrics import max_albedo, quadrature
 from ..brdf.split import split
 from ..svbrdf import SVBRDF
@@ -32,6 +33,9 @@ from .groundtruth import GroundTruth
 __all__ = [
     "MaterialError",
     "Metric",
+    "ObservedErrors",
+    "basis",
+    "span_errors",
     "material_errors",
     "observed_errors",
     "svbrdf_errors",
@@ -55,6 +59,19 @@ class MaterialError:
     specular_true: NDArray[np.float64]
     specular_est: NDArray[np.float64]
     extra: dict[str, float] = field(default_factory=dict)
+
+
+def basis(chart, wi: NDArray[np.float64], wo: NDArray[np.float64]) -> NDArray[np.float64]:
+    """[1/π, b_1, …, b_J] at the pairs (wi, wo): (N, J+1), zero below the horizon.
+
+    A reconstruction's BRDF is ``x_c · basis`` with x from :func:`coefficients` (Eq. 3).
+    """
+    norms = lobe_norms(chart)
+    up = ((wi[:, 2] > 0) & (wo[:, 2] > 0)).astype(float)
+    cols = [up / np.pi]
+    for t, nrm in zip(chart.specular, norms, strict=True):
+        cols.append(t.brdf.eval_specular(wi, wo).sum(axis=1) / nrm)
+    return np.stack(cols, axis=1)
 
 
 class Metric:
@@ -81,12 +98,7 @@ class Metric:
         self.wi, self.wo = wi, wo
         self.W = w * wi[:, 2] ** 2
         self.D = float(np.sum(self.W))
-        norms = lobe_norms(chart)
-        up = ((wi[:, 2] > 0) & (wo[:, 2] > 0)).astype(float)
-        cols = [up / np.pi]
-        for t, nrm in zip(chart.specular, norms, strict=True):
-            cols.append(t.brdf.eval_specular(wi, wo).sum(axis=1) / nrm)
-        self.Phi = np.stack(cols, axis=1)  # (N, J+1)
+        self.Phi = basis(chart, wi, wo)  # (N, J+1)
         self.Q = self.Phi.T @ (self.Phi * self.W[:, None])
 
     def errors(self, brdf, x: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -98,6 +110,27 @@ class Metric:
         lin = np.einsum("sck,kc->sc", x, qc)
         e2 = np.maximum((quad - 2 * lin + tc[None, :]).mean(axis=1) / self.D, 0.0)
         return np.sqrt(e2) / max_albedo(brdf)
+
+
+def span_errors(chart, brdfs: dict[str, object], *, max_angle_deg: float | None = None):
+    """The chart's span floor: each BRDF's error at its best non-negative combination.
+
+    The best d/π + Σ_j u_j b_j over all the chart's references, per channel, fitted with the
+    metric's own weights (whole hemisphere, or θ ≤ ``max_angle_deg``): a lower bound on the
+    error of any reconstruction from that chart, whatever the capture observed. ``brdfs`` maps
+    names to BRDFs; returns name → error.
+    """
+    from scipy.optimize import nnls
+
+    m = Metric(chart, max_angle_deg=max_angle_deg)
+    sw = np.sqrt(m.W / m.D)[:, None]
+    A = m.Phi * sw
+    out = {}
+    for name, brdf in brdfs.items():
+        rho = brdf.eval(m.wi, m.wo) * sw
+        res2 = [nnls(A, rho[:, c])[1] ** 2 for c in range(3)]
+        out[name] = float(np.sqrt(np.mean(res2)) / max_albedo(brdf))
+    return out
 
 
 def coefficients(sv: SVBRDF) -> NDArray[np.float64]:
@@ -147,6 +180,67 @@ def texel_errors(
     return err.reshape(sv.resolution), idx
 
 
+class ObservedErrors:
+    """Errors over the (light, view) pairs a simulated capture observed, per material.
+
+    Up to ``per_material`` interior texels per material are picked once (seeded, among the
+    texels ``sv`` reconstructed), each with the metric over its own observed pairs
+    (:func:`~pocketrefl.validate.groundtruth.observed_directions`); :meth:`errors` then
+    evaluates any reconstruction on the same grid (e.g. every ablation of one capture) at those
+    texels and returns the mean per material name.
+    """
+
+    def __init__(
+        self,
+        sv: SVBRDF,
+        gt: GroundTruth,
+        capture,
+        *,
+        per_material: int = 8,
+        erode: int = 1,
+        seed: int = 0,
+    ) -> None:
+        from .groundtruth import observed_directions
+
+        self.gt = gt
+        self.resolution = sv.resolution
+        idx = gt.at_texels(sv.resolution, erode=erode)
+        ry, rx = sv.resolution
+        rng = np.random.default_rng(seed)
+        self.picks: dict[int, list[tuple[int, Metric]]] = {}
+        for m in range(len(gt.names)):
+            cand = np.nonzero(idx.ravel() == m)[0]
+            cand = cand[np.isfinite(sv.residual.ravel()[cand])]
+            if not cand.size:
+                continue
+            pick = rng.choice(cand, min(per_material, cand.size), replace=False)
+            self.picks[m] = []
+            for p in pick:
+                r, c = divmod(int(p), rx)
+                pt = ((c + 0.5) / rx * gt.size_mm[0], (r + 0.5) / ry * gt.size_mm[1])
+                metric = Metric(sv.chart, directions=observed_directions(capture, pt))
+                self.picks[m].append((int(p), metric))
+
+    def errors(self, sv: SVBRDF) -> dict[str, float]:
+        """Mean observed-direction error of each material of ``sv`` (same grid and chart)."""
+        if sv.resolution != self.resolution:
+            raise InputError(
+                "the SVBRDF's grid differs from the one the texels were picked on",
+                value=[sv.resolution, self.resolution],
+            )
+        x = coefficients(sv)
+        res = sv.residual.ravel()
+        out = {}
+        for m, picks in self.picks.items():
+            brdf = self.gt.brdfs[m]
+            errs = [
+                metric.errors(brdf, x[p][None])[0] for p, metric in picks if np.isfinite(res[p])
+            ]
+            if errs:
+                out[self.gt.names[m]] = float(np.mean(errs))
+        return out
+
+
 def observed_errors(
     sv: SVBRDF, gt: GroundTruth, capture, *, per_material: int = 8, erode: int = 1, seed: int = 0
 ) -> dict[str, float]:
@@ -154,29 +248,11 @@ def observed_errors(
 
     Up to ``per_material`` interior texels per material are evaluated, each over its own
     observed pairs (:func:`~pocketrefl.validate.groundtruth.observed_directions`); the mean is
-    returned per material name.
+    returned per material name (:class:`ObservedErrors` for several reconstructions).
     """
-    from .groundtruth import observed_directions
-
-    idx = gt.at_texels(sv.resolution, erode=erode)
-    ry, rx = sv.resolution
-    x = coefficients(sv)
-    rng = np.random.default_rng(seed)
-    out = {}
-    for m, (name, brdf) in enumerate(zip(gt.names, gt.brdfs, strict=True)):
-        cand = np.nonzero(idx.ravel() == m)[0]
-        cand = cand[np.isfinite(sv.residual.ravel()[cand])]
-        if not cand.size:
-            continue
-        pick = rng.choice(cand, min(per_material, cand.size), replace=False)
-        errs = []
-        for p in pick:
-            r, c = divmod(int(p), rx)
-            pt = ((c + 0.5) / rx * gt.size_mm[0], (r + 0.5) / ry * gt.size_mm[1])
-            metric = Metric(sv.chart, directions=observed_directions(capture, pt))
-            errs.append(metric.errors(brdf, x[p][None])[0])
-        out[name] = float(np.mean(errs))
-    return out
+    return ObservedErrors(
+        sv, gt, capture, per_material=per_material, erode=erode, seed=seed
+    ).errors(sv)
 
 
 def material_errors(

@@ -1,0 +1,132 @@
+"""Pictures of a validation run: the Fig. 8-style error plot and a contact sheet of the worst
+materials rendered true vs reconstructed."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._shared.io import atomic_path
+
+__all__ = ["fig8", "contact_sheet", "sphere_render"]
+
+#: Direction of the contact sheet's light (towards the light, camera frame: x right, y up).
+SHEET_LIGHT = np.array([-0.45, 0.55, 0.70])
+
+
+def _sorted(variant: dict[str, Any], key: str) -> NDArray[np.float64]:
+    v = [m[key] for m in variant["materials"].values() if m.get(key) is not None]
+    return np.sort(np.asarray(v, float))
+
+
+def fig8(result: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+    """Per-material error sorted increasing (the paper's Fig. 8), whole hemisphere and observed.
+
+    The main case's paper variant is drawn as bars; every other variant of the main case and the
+    baseline of every other case as a line of its own sorted errors (ablations, sweeps).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cases = result["cases"]
+    main_name = next(iter(cases))
+    fig, axes = plt.subplots(2, 1, figsize=(11, 8.5), constrained_layout=True)
+    for ax, key, title in (
+        (axes[0], "whole", "whole hemisphere (the paper's Fig. 8 metric)"),
+        (axes[1], "observed", "over the (light, view) pairs the capture observed"),
+    ):
+        base = cases[main_name]["variants"]["paper"]
+        e = 100 * _sorted(base, key)
+        ax.bar(np.arange(len(e)), e, color="#4c72b0", width=0.9, label=f"{main_name}: paper")
+        for cname, case in cases.items():
+            for vname, var in case["variants"].items():
+                if cname == main_name and vname == "paper":
+                    continue
+                ev = 100 * _sorted(var, key)
+                x = np.linspace(0, len(e) - 1, len(ev)) if len(ev) != len(e) else np.arange(len(e))
+                label = vname if cname == main_name else (case.get("label") or cname)
+                ax.plot(x, ev, lw=1.2, label=label)
+        if key == "whole":
+            floor = 100 * _sorted(base, "span_floor")
+            ax.plot(np.arange(len(floor)), floor, "k-", lw=1.5, label="chart span floor")
+        for name, val, ls in (("paper average", 8, "--"), ("paper worst", 16, ":")):
+            ax.axhline(val, color="k", ls=ls, lw=0.8, label=name)
+        ax.set_yscale("log")
+        ax.set_xlabel("materials, sorted by increasing error (sweep cases stretched to fit)")
+        ax.set_ylabel("RMS error (%)")
+        ax.set_title(title, loc="left")
+        ax.legend(fontsize=7, ncol=4, loc="upper left")
+    with atomic_path(Path(path)) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return Path(path)
+
+
+def sphere_render(brdf_eval, size: int = 96, light: NDArray[np.float64] = SHEET_LIGHT):
+    """Linear radiance (size, size, 3) of a sphere under a distant light, orthographic view.
+
+    ``brdf_eval(wi, wo) -> (N, 3)`` takes directions in each point's local frame (z the
+    normal, x the projection of the image's x axis).
+    """
+    c = ((np.arange(size) + 0.5) / size * 2 - 1) * 1.08  # a margin round the silhouette
+    x, y = np.meshgrid(c, -c)
+    r2 = x**2 + y**2
+    inside = r2 < 1
+    n = np.stack([x[inside], y[inside], np.sqrt(1 - r2[inside])], axis=1)
+    t = np.array([1.0, 0.0, 0.0])[None] - n[:, :1] * n
+    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+    b = np.cross(n, t)
+    light = np.asarray(light, float) / np.linalg.norm(light)
+    view = np.array([0.0, 0.0, 1.0])
+
+    def local(v):
+        return np.stack([t @ v, b @ v, n @ v], axis=1)
+
+    wi, wo = local(light), local(view)
+    rad = brdf_eval(wi, wo) * np.maximum(wi[:, 2], 0)[:, None]
+    img = np.zeros((size, size, 3))
+    img[inside] = np.where(wi[:, 2:] > 0, rad, 0)
+    return img
+
+
+def contact_sheet(sv, gt, materials: dict[str, dict[str, Any]], path, *, n: int = 8) -> Path:
+    """The ``n`` worst materials (whole-hemisphere error): true | reconstructed spheres."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..svbrdf.images import srgb_encode_8bit
+    from .errors import basis, coefficients
+
+    worst = sorted(materials, key=lambda k: -materials[k]["whole"])[:n]
+    idx = gt.at_texels(sv.resolution, erode=1).ravel()
+    x = coefficients(sv)
+    ok = np.isfinite(sv.residual.ravel())
+    cols = 4
+    rows = max(1, -(-len(worst) // (cols // 2)))
+    fig, axes = plt.subplots(rows, cols, figsize=(2.2 * cols, 2.4 * rows), squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for i, name in enumerate(worst):
+        m = gt.names.index(name)
+        xm = x[(idx == m) & ok].mean(axis=0)  # (3, J+1): the material's mean reconstruction
+        truth = sphere_render(gt.brdfs[m].eval)
+        est = sphere_render(lambda wi, wo, xm=xm: basis(sv.chart, wi, wo) @ xm.T)
+        top = float(np.percentile(truth, 99.5)) or 1.0
+        for j, (img, tag) in enumerate(((truth, "true"), (est, "reconstructed"))):
+            ax = axes[i // 2, (i % 2) * 2 + j]
+            ax.imshow(srgb_encode_8bit(img / top))
+            err = 100 * materials[name]["whole"]
+            ax.set_title(f"{name}\n{tag}" + (f" ({err:.0f} %)" if j else ""), fontsize=7)
+    fig.suptitle("worst materials: true vs reconstructed (one exposure per pair)", fontsize=9)
+    with atomic_path(Path(path)) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return Path(path)

@@ -1,0 +1,383 @@
+"""The paper's validation (§8, Figs. 8 and 10) as a reproducible benchmark: ``pocketrefl validate``.
+
+Protocol (Ren et al. 2011, §8): a 10 cm × 10 cm virtual target made of database materials as
+tiles, beside the chart, captured by the simulator's default camera under a hand-carried tube
+(LDR frames: noise, auto-exposure, clipping), reconstructed by the full pipeline, and every
+material's error measured with the metric of Ngan et al. 2005: over the whole hemisphere (the
+paper's figure), over θ_i, θ_o ≤ 80° and over the (light, view) pairs the capture observed.
+
+The run has parts, each a list of *cases* (a simulated capture) and *variants* (a
+reconstruction of a case with one switch changed):
+
+``main``
+    Every database material on the full-size capture, reconstructed as the paper does.
+``ablations``
+    The main capture reconstructed without DTW (Fig. 10: the bias of the specular
+    coefficient), with k = 1 … 12 and without the saturation repair; on-chart vs off-chart
+    materials are split from the main result.
+``locality``
+    Target size 5, 10, 20 cm and camera distance × 0.7, 1, 1.5 (a smaller sweep capture).
+``robustness``
+    Noise (full-well 1000 … 16000 e⁻), per-frame exposure jitter, uneven hand speed, fewer
+    frames (900, 450, 225).
+``holdout``
+    The sweep target with a chart designed from the database without the target's materials.
+
+Captures are cached under ``OUT/captures/<case>/`` (an interrupted run resumes there).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._shared.errors import InputError
+from .._shared.io import write_json_atomic
+from .._shared.progress import Timings, console
+
+__all__ = [
+    "PARTS",
+    "Setup",
+    "VARIANTS",
+    "Case",
+    "plan",
+    "run_validation",
+    "summarize",
+]
+
+#: The paper's figures (Ren et al. 2011, §8): average and worst RMS error over the 100 materials.
+PAPER = {"average": 0.08, "worst": 0.16}
+PARTS = ("main", "ablations", "locality", "robustness", "holdout")
+FORMAT = "pocketrefl-validation/1"
+
+
+@dataclass(frozen=True)
+class Setup:
+    """One simulated capture of the protocol (defaults: the full-size main capture)."""
+
+    width: int = 1280
+    height: int = 720
+    frames: int = 900
+    resolution: int = 128
+    target_mm: float = 100.0
+    distance: float = 1.0  # camera distance, × the default camera's
+    full_well: float = 4000.0  # electrons at full scale (shot noise)
+    exposure_jitter: float = 0.0  # sd of the per-frame log-exposure error
+    speed_variation: float = 0.4  # relative wander of the hand's speed
+    seed: int = 0
+
+
+#: Reconstruction variants (keyword arguments of :func:`pocketrefl.pipeline.reconstruct`).
+VARIANTS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "no DTW": {"align": False},
+    "k=1": {"k": 1},
+    "k=2": {"k": 2},
+    "k=4": {"k": 4},
+    "k=12": {"k": 12},
+    "no repair": {"repair": False},
+}
+
+
+@dataclass
+class Case:
+    """A capture to simulate and the variants to reconstruct it with."""
+
+    name: str
+    part: str
+    setup: Setup
+    materials: list[str]
+    variants: list[str] = field(default_factory=lambda: ["paper"])
+    chart: str = "default"  # "default" or "holdout"
+    label: str = ""
+
+
+def _materials(step: int) -> list[str]:
+    """Every ``step``-th database material (all for step 1), in database order."""
+    from ..brdf import load_database
+
+    names = [m.name for m in load_database()]
+    return names[::step]
+
+
+def plan(quick: bool = False, parts: Sequence[str] = PARTS) -> list[Case]:
+    """The cases of a run: the full protocol, or the ``quick`` smoke version (a few minutes)."""
+    for p in parts:
+        if p not in PARTS:
+            raise InputError(
+                f"unknown validation part {p!r}", field="parts", value=p, hint=f"Valid: {PARTS}"
+            )
+    if quick:
+        quick_setup = Setup(width=320, height=180, frames=240, resolution=32)
+        cases = [Case("quick", "main", quick_setup, _materials(8), ["paper", "no DTW"])]
+        return [c for c in cases if c.part in parts]
+    main = Case("main", "main", Setup(), _materials(1), ["paper"])
+    if "ablations" in parts:
+        main.variants = list(VARIANTS)
+    sweep = Setup(width=640, height=360, resolution=64)
+    mats = _materials(4)
+    cases = [main] if ("main" in parts or "ablations" in parts) else []
+
+    def add(part: str, label: str, **kw: Any) -> None:
+        s = replace(sweep, **kw)
+        name = "sweep" if s == sweep else "sweep-" + "-".join(f"{k}{v}" for k, v in kw.items())
+        if any(c.name == name for c in cases):
+            return
+        cases.append(Case(name, part, s, mats, ["paper"], label=label))
+
+    if {"locality", "robustness", "holdout"} & set(parts):
+        add("sweep", "sweep baseline")
+    if "locality" in parts:
+        for mm in (50.0, 200.0):
+            add("locality", f"target {mm / 10:g} cm", target_mm=mm)
+        for f in (0.7, 1.5):
+            add("locality", f"camera distance x{f:g}", distance=f)
+    if "robustness" in parts:
+        for fw in (1000.0, 16000.0):
+            add("robustness", f"full well {fw:g} e-", full_well=fw)
+        for j in (0.05, 0.15):
+            add("robustness", f"exposure jitter {j:g}", exposure_jitter=j)
+        for v in (0.0, 0.8):
+            add("robustness", f"hand speed variation {v:g}", speed_variation=v)
+        for n in (450, 225):
+            add("robustness", f"{n} frames", frames=n)
+    if "holdout" in parts:
+        cases.append(
+            Case("holdout", "holdout", sweep, mats, ["paper"], "holdout", "hold-out chart")
+        )
+    return cases
+
+
+# -- simulation -----------------------------------------------------------------------------
+
+
+def holdout_chart(exclude: Sequence[str]):
+    """A chart designed like the default one from the database without ``exclude``."""
+    from ..chart.design import design_default_like
+
+    return design_default_like(exclude=list(exclude))
+
+
+def _grid(n: int) -> tuple[int, int]:
+    cols = math.ceil(math.sqrt(n))
+    return cols, math.ceil(n / cols)
+
+
+def simulate_case(case: Case, folder: Path, *, progress: bool = True) -> Path:
+    """Simulate ``case`` into ``folder`` (reused when it holds the same case)."""
+    from ..brdf import get_material
+    from ..chart import load_chart
+    from ..simulate import simulate_capture
+    from ..simulate.camera import default_camera
+    from ..simulate.light import LinearLight, hand_path
+    from ..simulate.scene import Scene
+    from ..simulate.sensor import Sensor
+    from ..simulate.targets import grid_target
+
+    s = case.setup
+    stamp = {"setup": asdict(s), "materials": case.materials, "chart": case.chart}
+    meta = folder / "validation-case.json"
+    if (folder / "capture.json").exists() and meta.exists():
+        if json.loads(meta.read_text()) == stamp:
+            return folder
+    mats = [get_material(n) for n in case.materials]
+    cols, rows = _grid(len(mats))
+    target = grid_target(mats, cols, rows, size_mm=(s.target_mm, s.target_mm))
+    chart = holdout_chart(case.materials) if case.chart == "holdout" else load_chart()
+    scene = Scene(target, chart)
+    camera = default_camera(
+        scene, s.width, s.height, distance_y=400.0 * s.distance, height_mm=500.0 * s.distance
+    )
+    light = LinearLight()
+    path = hand_path(
+        s.frames,
+        x_center=scene.x_center,
+        seed=s.seed,
+        length_mm=light.length_mm,
+        speed_variation=s.speed_variation,
+    )
+    sensor = Sensor(full_well=s.full_well, exposure_jitter=s.exposure_jitter)
+    simulate_capture(
+        folder,
+        width=s.width,
+        height=s.height,
+        frames=s.frames,
+        seed=s.seed,
+        target=target,
+        chart=chart,
+        camera=camera,
+        light=light,
+        light_path=path,
+        sensor=sensor,
+        progress=progress,
+    )
+    write_json_atomic(meta, stamp)
+    return folder
+
+
+# -- evaluation -----------------------------------------------------------------------------
+
+
+def _lum(rgb: np.ndarray) -> float:
+    return float(np.asarray(rgb, float) @ np.array([0.2126, 0.7152, 0.0722]))
+
+
+def evaluate(sv, gt, observed, chart_names: set[str], span: dict[str, float]) -> dict[str, Any]:
+    """Every material's errors (whole hemisphere, θ ≤ 80°, observed) and their summary.
+
+    ``span`` is the chart's span floor of each material (:func:`~.errors.span_errors`).
+    """
+    from .errors import material_errors
+
+    whole = material_errors(sv, gt)
+    e80 = {e.name: e.mean for e in material_errors(sv, gt, max_angle_deg=80)}
+    obs = observed.errors(sv)
+    per = {}
+    for e in whole:
+        s_true, s_est = _lum(e.specular_true), _lum(e.specular_est)
+        per[e.name] = {
+            "whole": e.mean,
+            "theta80": e80.get(e.name),
+            "observed": obs.get(e.name),
+            "span_floor": span.get(e.name),
+            "on_chart": e.name in chart_names,
+            "texels": e.texels,
+            "diffuse_true": e.diffuse_true.tolist(),
+            "diffuse_est": e.diffuse_est.tolist(),
+            "specular_true": e.specular_true.tolist(),
+            "specular_est": e.specular_est.tolist(),
+            "specular_bias": (s_est - s_true) / s_true if s_true > 0.01 else None,
+        }
+    per = {k: v for k, v in per.items() if k != "border"}
+    return {"summary": summarize(per), "materials": per}
+
+
+def summarize(per: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Average and worst of each error over the materials, overall and on/off the chart."""
+
+    def stats(names: list[str], key: str) -> dict[str, float | int | None]:
+        v = np.array([per[n][key] for n in names if per[n].get(key) is not None], float)
+        if not v.size:
+            return {"average": None, "worst": None, "n": 0}
+        return {"average": float(v.mean()), "worst": float(v.max()), "n": int(v.size)}
+
+    names = list(per)
+    keys = ("whole", "theta80", "observed", "span_floor")
+    out: dict[str, Any] = {key: stats(names, key) for key in keys}
+    for group, sel in (
+        ("on_chart", [n for n in names if per[n]["on_chart"]]),
+        ("off_chart", [n for n in names if not per[n]["on_chart"]]),
+    ):
+        out[group] = {key: stats(sel, key) for key in ("whole", "observed")}
+    bias = [per[n]["specular_bias"] for n in names if per[n]["specular_bias"] is not None]
+    out["specular_bias"] = float(np.mean(bias)) if bias else None
+    out["average"] = out["whole"]["average"]
+    out["worst"] = out["whole"]["worst"]
+    return out
+
+
+# -- the run --------------------------------------------------------------------------------
+
+
+def run_validation(
+    out: str | os.PathLike[str] = "validation-out",
+    *,
+    quick: bool = False,
+    parts: Sequence[str] = PARTS,
+    progress: bool = True,
+    json_path: str | os.PathLike[str] | None = None,
+) -> dict[str, Any]:
+    """Run the protocol; write ``validation.json``, ``fig8.png`` and ``worst.png`` to ``out``.
+
+    Returns the JSON's content: ``average`` and ``worst`` (whole hemisphere, the paper's
+    figure, main case), ``observed`` and ``theta80`` likewise, and ``cases`` → every case's
+    variants → summary and per-material errors.
+    """
+    from ..chart import load_chart
+    from ..pipeline import reconstruct
+    from .errors import ObservedErrors, span_errors
+    from .groundtruth import load_ground_truth
+    from .pictures import contact_sheet, fig8
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cases = plan(quick, parts)
+    timings = Timings()
+    result: dict[str, Any] = {
+        "format": FORMAT,
+        "quick": quick,
+        "paper": PAPER,
+        "metric": "Ngan et al. 2005 RMS error, relative to the material's largest albedo",
+        "cases": {},
+    }
+    worst_pick = None
+    for i, case in enumerate(cases):
+        s = case.setup
+        console.print(
+            f"[bold]{i + 1}/{len(cases)} {case.name}[/] ({case.label or case.part}): "
+            f"{s.width}x{s.height}x{s.frames}, {len(case.materials)} materials, "
+            f"variants: {', '.join(case.variants)}"
+        )
+        with timings.stage(f"{case.name}: simulate", s.frames, "frames"):
+            cap = simulate_case(case, out / "captures" / case.name, progress=progress)
+        gt = load_ground_truth(cap)
+        chart = load_chart(cap / "chart.json")
+        names = set(chart.names)
+        span = span_errors(chart, dict(zip(gt.names, gt.brdfs, strict=True)))
+        entry: dict[str, Any] = {
+            "part": case.part,
+            "label": case.label,
+            "setup": asdict(s),
+            "chart": case.chart,
+            "variants": {},
+        }
+        observed = None
+        for v in case.variants:
+            t0 = time.perf_counter()
+            r = reconstruct(cap, None, resolution=s.resolution, progress=progress, **VARIANTS[v])
+            timings.stages[f"{case.name}: {v}"] = time.perf_counter() - t0
+            observed = observed or ObservedErrors(r.svbrdf, gt, cap)
+            ev = evaluate(r.svbrdf, gt, observed, names, span)
+            ev["seconds"] = time.perf_counter() - t0
+            entry["variants"][v] = ev
+            sm = ev["summary"]
+            console.print(
+                f"  {v:10s} whole {100 * sm['whole']['average']:6.1f} / "
+                f"{100 * sm['whole']['worst']:6.1f} %   θ≤80° "
+                f"{100 * sm['theta80']['average']:5.1f} / {100 * sm['theta80']['worst']:5.1f} %"
+                f"   observed {100 * sm['observed']['average']:5.1f} / "
+                f"{100 * sm['observed']['worst']:5.1f} %"
+            )
+            if case.part == "main" and v == "paper":
+                worst_pick = (r.svbrdf, gt, ev["materials"])
+        result["cases"][case.name] = entry
+    head = result["cases"][cases[0].name]["variants"]["paper"]["summary"]
+    result.update(
+        average=head["average"],
+        worst=head["worst"],
+        observed=head["observed"],
+        theta80=head["theta80"],
+        timings=timings.as_dict(),
+    )
+    fig8(result, out / "fig8.png")
+    if worst_pick is not None:
+        contact_sheet(*worst_pick, out / "worst.png")
+    write_json_atomic(out / "validation.json", result)
+    if json_path is not None:
+        write_json_atomic(Path(json_path), result)
+    console.print(timings.table("validation: time per stage"))
+    console.print(
+        f"average {100 * result['average']:.1f} %, worst {100 * result['worst']:.1f} % "
+        f"(whole hemisphere; the paper: 8 % / 16 %); over the observed directions "
+        f"{100 * result['observed']['average']:.1f} % / {100 * result['observed']['worst']:.1f} %"
+    )
+    console.print(f"figures in {out / 'validation.json'}, plot {out / 'fig8.png'}")
+    return result

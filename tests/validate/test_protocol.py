@@ -1,0 +1,122 @@
+"""The validation protocol: its plan, its summaries, the span floor, the pictures, quick mode."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pocketrefl._shared.errors import InputError
+from pocketrefl.brdf import Lambert, get_material
+from pocketrefl.chart import load_chart
+from pocketrefl.validate.errors import span_errors
+from pocketrefl.validate.pictures import sphere_render
+from pocketrefl.validate.protocol import PARTS, plan, summarize
+
+
+def test_full_plan_covers_every_part_once():
+    cases = plan(False)
+    assert [c.name for c in cases][0] == "main"
+    # ablations are main's variants; the sweeps share one baseline capture
+    assert {c.part for c in cases} == (set(PARTS) - {"ablations"}) | {"sweep"}
+    assert len(cases[0].materials) >= 100  # the paper's protocol: the whole database
+    assert {"paper", "no DTW", "k=1", "k=12", "no repair"} <= set(cases[0].variants)
+    assert len({c.name for c in cases}) == len(cases)
+    frames = {c.setup.frames for c in cases if c.part == "robustness"}
+    assert frames == {900, 450, 225}
+    sizes = {c.setup.target_mm for c in cases if c.part in ("locality", "holdout")}
+    assert {50.0, 100.0, 200.0} <= sizes | {100.0}
+
+
+def test_plan_parts_and_errors():
+    assert [c.part for c in plan(False, ["main"])] == ["main"]
+    assert plan(False, ["main"])[0].variants == ["paper"]
+    assert len(plan(True)) == 1
+    with pytest.raises(InputError, match="unknown validation part"):
+        plan(False, ["mian"])
+
+
+def test_summarize_average_worst_and_groups():
+    per = {
+        "a": {
+            "whole": 0.1,
+            "theta80": 0.05,
+            "observed": 0.02,
+            "span_floor": 0.01,
+            "on_chart": True,
+            "specular_bias": -0.2,
+        },
+        "b": {
+            "whole": 0.3,
+            "theta80": 0.15,
+            "observed": None,
+            "span_floor": 0.02,
+            "on_chart": False,
+            "specular_bias": None,
+        },
+    }
+    s = summarize(per)
+    assert s["average"] == pytest.approx(0.2) and s["worst"] == pytest.approx(0.3)
+    assert s["observed"] == {"average": 0.02, "worst": 0.02, "n": 1}
+    assert s["on_chart"]["whole"]["average"] == pytest.approx(0.1)
+    assert s["off_chart"]["whole"]["worst"] == pytest.approx(0.3)
+    assert s["off_chart"]["observed"]["n"] == 0
+    assert s["specular_bias"] == pytest.approx(-0.2)
+
+
+def test_span_floor_is_zero_on_the_chart_and_positive_off_it():
+    chart = load_chart()
+    tile = chart.specular[0]
+    off = get_material("brass") if "brass" not in chart.names else get_material("steel")
+    e = span_errors(
+        chart, {"lambert": Lambert([0.5, 0.3, 0.2]), "tile": tile.brdf, "off": off.brdf()}
+    )
+    assert e["lambert"] < 1e-6  # exactly the 1/π basis function
+    assert e["tile"] < 0.02  # one lobe shared by the channels: exact up to its colour
+    assert e["off"] > e["tile"]
+
+
+def test_sphere_render_of_a_lambertian_sphere_is_the_cosine_law():
+    albedo = np.array([0.8, 0.5, 0.2])
+    light = np.array([0.0, 0.0, 1.0])
+    img = sphere_render(Lambert(albedo).eval, size=65, light=light)
+    c = img[32, 32]  # the centre: normal = view = light, cos = 1 (up to the pixel's offset)
+    np.testing.assert_allclose(c, albedo / np.pi, rtol=1e-3)
+    # radiance falls as cos θ with the normal's angle: at radius ρ, cos θ = sqrt(1 − ρ²)
+    x = ((np.arange(65) + 0.5) / 65 * 2 - 1) * 1.08
+    j = 50
+    rho2 = x[j] ** 2 + x[32] ** 2
+    np.testing.assert_allclose(img[32, j], albedo / np.pi * np.sqrt(1 - rho2), rtol=1e-9)
+    assert np.all(img[0, 0] == 0)  # outside the silhouette
+
+
+@pytest.mark.slow
+def test_quick_validation_writes_its_json_and_pictures(tmp_path):
+    """``pocketrefl validate --quick --json FILE``: the CI smoke run of the protocol."""
+    from click.testing import CliRunner
+
+    from pocketrefl.cli import main
+
+    out, js = tmp_path / "val", tmp_path / "v.json"
+    r = CliRunner().invoke(
+        main, ["validate", "--quick", "-o", str(out), "--json", str(js), "--no-progress"]
+    )
+    assert r.exit_code == 0, r.output
+    res = json.loads(js.read_text())
+    assert res == json.loads((out / "validation.json").read_text())
+    assert 0 < res["average"] <= res["worst"]
+    quick = res["cases"]["quick"]["variants"]
+    assert set(quick) == {"paper", "no DTW"}
+    mats = quick["paper"]["materials"]
+    assert len(mats) == len(plan(True)[0].materials)
+    # the chart cannot do better than its span: no material beats its floor
+    for m in mats.values():
+        assert m["whole"] >= m["span_floor"] * (1 - 1e-6)
+    assert (out / "fig8.png").stat().st_size > 10_000
+    assert (out / "worst.png").stat().st_size > 10_000
+    # a rerun reuses the cached capture
+    stamp = (out / "captures" / "quick" / "validation-case.json").stat().st_mtime_ns
+    r = CliRunner().invoke(main, ["validate", "--quick", "-o", str(out), "--no-progress"])
+    assert r.exit_code == 0, r.output
+    assert (out / "captures" / "quick" / "validation-case.json").stat().st_mtime_ns == stamp
