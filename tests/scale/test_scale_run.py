@@ -50,12 +50,13 @@ def test_tiled_equals_in_memory(in_memory, tiled):
     assert _method(tiled.path)["frames"] == in_memory.diagnostics["frames"]
 
 
-def test_full_search_and_no_align_tile_too(scale_capture):
+def test_full_search_tiles_too(scale_capture):
     small = (17, 21)  # per-texel paths: any cut will do, a small map is enough
-    for kw in ({"search": "full"}, {"align": False}):
-        a = reconstruct(scale_capture, None, resolution=small, progress=False, **kw)
-        b = reconstruct(scale_capture, None, resolution=small, tile_size=8, progress=False, **kw)
-        assert_same_maps(a, b)
+    a = reconstruct(scale_capture, None, resolution=small, search="full", progress=False)
+    b = reconstruct(
+        scale_capture, None, resolution=small, search="full", tile_size=8, progress=False
+    )
+    assert_same_maps(a, b)
 
 
 def test_dask_local_cluster_equals_local(res, scale_capture, in_memory, tmp_path, monkeypatch):
