@@ -1,4 +1,4 @@
-"""The renderer (pocketrefl.render.render) against a slow Python reference and closed forms."""
+"""The renderer (pocketrefl.render.renderer) against a slow Python reference and closed forms."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from tiny_svbrdf import random_svbrdf, shipped_packed, uniform_svbrdf, unit
 from pocketrefl import InputError
 from pocketrefl.render import _kernels as K
 from pocketrefl.render.lights import Environment, PointLight, TubeLight, sky
-from pocketrefl.render.render import render, write_image
+from pocketrefl.render.renderer import render, write_image
 from pocketrefl.render.scene import Camera, default_camera, make_surface
 from pocketrefl.svbrdf._kernels import _to_frame
 

@@ -109,7 +109,7 @@ def render_cmd(
 
     from ..svbrdf import load
     from .lights import Environment, PointLight, TubeLight, load_environment, sky
-    from .render import render, write_image
+    from .renderer import render, write_image
     from .scene import Camera
 
     sv = load(svbrdf)
