@@ -314,6 +314,7 @@ def reconstruct(
     workers: int | None = None,
     scheduler: str | None = None,
     resume: bool = True,
+    normals: bool = False,
 ) -> ReconstructResult:
     """Reconstruct the SVBRDF of a capture folder (formats.md) and write it to ``out``.
 
@@ -347,18 +348,29 @@ def reconstruct(
         address of a ``dask.distributed`` scheduler. A tiled run with ``out`` keeps its work
         beside it and, with ``resume``, a rerun with the same arguments finishes what is left.
         Tiled diagnostics hold the chart side only (no ``calibrated``, ``target_positions``).
+    normals
+        Bumpy surfaces (method.md §7, :mod:`pocketrefl.normals`; a chart with caps and sweeps
+        along y and x): recover the normal map first, then reconstruct the y sweeps with each
+        texel divided by the Lambertian cap at its normal; the SVBRDF gets the ``normal`` map.
+        Runs in memory (never tiled).
     """
     timings = Timings()
     with timings.stage("load"):
         cap = resolve_capture(capture, out, progress=progress)  # a video; corners from markers
         chart = load_chart(cap.chart_spec)
-    tile = choose_tile_size(cap, resolution, tile_size, workers, scheduler)
+    tile = None if normals else choose_tile_size(cap, resolution, tile_size, workers, scheduler)
     params = TileParams(k, n_candidates, align, repair, seed, band, search)
     work = None
     if tile is None:
         with timings.stage("sample"):
             samples = sample_capture(cap, chart=chart, resolution=resolution, progress=progress)
         timings.items["sample"] = (samples.target.shape[1], "frames")
+        if normals:
+            from .normals.stage import recover_from_samples
+
+            normal_result, samples = recover_from_samples(
+                cap, chart, samples, timings=timings, progress=progress
+            )
         sol, diag = reconstruct_samples(
             samples,
             chart,
@@ -397,6 +409,7 @@ def reconstruct(
         residual=residual,
         chart=chart,
         extra_maps={"dropped": (sol.n_dropped.reshape(ry, rx) / n_frames).astype(np.float32)},
+        normal=normal_result.normal if normals else None,
         metadata={
             "method": {
                 "k": k,
@@ -407,6 +420,7 @@ def reconstruct(
                 "reference": diag["reference"],
                 "n_neighbourhoods": diag["n_neighbourhoods"],
                 "frames": n_frames,
+                **({"normals": normal_result.diagnostics} if normals else {}),
             },
             "capture": str(Path(capture).resolve()),
         },

@@ -320,6 +320,7 @@ def simulate_capture(
     ambient: float = DEFAULT_AMBIENT,
     video: bool = False,
     progress: bool = True,
+    passes: Sequence[dict[str, Any]] | None = None,
 ) -> Path:
     """Simulate a Pocket Reflectometry capture and write it as a capture folder (formats.md).
 
@@ -365,6 +366,11 @@ def simulate_capture(
         libx264) and ``capture-video.json`` pointing at it.
     progress
         Show a progress bar.
+    passes
+        The ``passes`` entries of capture.json (formats.md), e.g. a ``"y"`` and an ``"x"``
+        sweep of a two-pass ``light_path`` (normal recovery, method.md §7); default one
+        ``"y"`` pass over frames 1 to F. A chart with ``caps`` renders them
+        (:class:`~pocketrefl.simulate.caps.CapRenderer`).
 
     Returns
     -------
@@ -420,7 +426,11 @@ def simulate_capture(
             value=len(path),
         )
     sens = sensor if sensor is not None else Sensor()
-    renderer = Renderer(scene, cam, lt, ambient)
+    renderer: Any = Renderer(scene, cam, lt, ambient)
+    if chart_obj.caps:
+        from .caps import CapRenderer
+
+        renderer = CapRenderer(renderer)
     run = SensorRun(sens, width, height, frames + 1, seed)
     ends = path.endpoints()
     out_dir = Path(out_dir)
@@ -461,7 +471,9 @@ def simulate_capture(
             "saturation_level": sens.max_code - 1,
             "chart": {"spec": "chart.json", "corners_px": np.round(c_px, 4).tolist()},
             "target": {"corners_px": np.round(t_px, 4).tolist(), "size_mm": list(tgt.size_mm)},
-            "passes": [{"first_frame": 1, "last_frame": frames, "light_motion": "y"}],
+            "passes": [dict(p) for p in passes]
+            if passes is not None
+            else [{"first_frame": 1, "last_frame": frames, "light_motion": "y"}],
             "fps": FPS,
             "simulated": {
                 "generator": "pocketrefl.simulate",
