@@ -4,11 +4,15 @@ The reconstruction (method.md Eq. 3) is ρ(x) = d(x)/π + s(x) ⊙ Σ_j u_j(x) b
 normalized lobes b_j. :func:`fit_pbr` finds, per texel, the glTF 2.0 metallic-roughness
 parameters (with KHR_materials_specular and KHR_materials_ior; the BRDF is written out in
 ``_kernels.py``) that minimize the squared Ngan et al. 2005 error of
-:mod:`pocketrefl.validate.errors` over the whole light × view hemisphere (the pair quadrature of
+:mod:`pocketrefl.validate.errors` over the light × view hemisphere (the pair quadrature of
 :func:`pocketrefl.brdf.metrics.quadrature`), not only over the captured directions:
 
     E² = ∫∫ (n·i)² mean_c (ρ_glTF,c − ρ_c)² dω_i dω_o / ∫∫ (n·i)² dω_i dω_o,
     fit_error = √E² / A_max(ρ)
+
+with both integrals over θ_i, θ_o ≤ ``max_angle_deg`` (80° by default, the project's "θ ≤ 80°"
+variant; ``None``: all of it) and A_max the largest directional albedo over the whole
+hemisphere (views of the quadrature and the normal).
 
 How it stays fast (docs/export.md):
 
@@ -211,19 +215,25 @@ class _Tables:
     q: NDArray[np.float64]  # (J + 1, J + 1)
     norm: float  # ∫∫ (n·i)² dω_i dω_o on the quadrature
     albedo: NDArray[np.float64]  # (views, J + 1): directional albedo of each chart basis function
+    pairs: int  # direction pairs the fit integrates over
 
 
-def _tables(chart, resolution: str) -> _Tables:
-    metric = Metric(chart, resolution=resolution)
-    alphas = _roughness_alphas()
-    wi = np.ascontiguousarray(metric.wi, np.float64)
-    wo = np.ascontiguousarray(metric.wo, np.float64)
-    gram, cross = K.gram_tables(
-        alphas, wi, wo, np.ascontiguousarray(metric.W), np.ascontiguousarray(metric.Phi)
-    )
+def _tables(chart, resolution: str, max_angle_deg: float | None) -> _Tables:
+    full = Metric(chart, resolution=resolution)
     q = pair_quadrature(resolution)
-    albedo = q.per_view(metric.Phi * np.maximum(q.wi[:, 2], 0.0)[:, None])
-    return _Tables(alphas, gram, cross, metric.Q, metric.D, albedo)
+    albedo = q.per_view(full.Phi * np.maximum(q.wi[:, 2], 0.0)[:, None])  # whole hemisphere
+    keep = np.ones(len(q), bool)
+    if max_angle_deg is not None and max_angle_deg < 90:  # as Metric(max_angle_deg=...) does
+        c = math.cos(math.radians(max_angle_deg))
+        keep = (q.wi[:, 2] >= c) & (q.wo[:, 2] >= c)
+    wi = np.ascontiguousarray(q.wi[keep])
+    wo = np.ascontiguousarray(q.wo[keep])
+    weight = np.ascontiguousarray(full.W[keep])
+    phi = np.ascontiguousarray(full.Phi[keep])
+    alphas = _roughness_alphas()
+    gram, cross = K.gram_tables(alphas, wi, wo, weight, phi)
+    qform = phi.T @ (phi * weight[:, None])
+    return _Tables(alphas, gram, cross, qform, float(weight.sum()), albedo, int(keep.sum()))
 
 
 def _lobe_clusters(sv: SVBRDF) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
@@ -252,7 +262,13 @@ def _check_svbrdf(sv: Any) -> None:
         )
 
 
-def fit_pbr(svbrdf: SVBRDF, *, quadrature: str = "coarse", progress: bool = False) -> PBRFit:
+def fit_pbr(
+    svbrdf: SVBRDF,
+    *,
+    quadrature: str = "coarse",
+    max_angle_deg: float | None = 80.0,
+    progress: bool = False,
+) -> PBRFit:
     """Fit glTF 2.0 PBR parameters to every texel of a reconstructed SVBRDF.
 
     Parameters
@@ -262,6 +278,11 @@ def fit_pbr(svbrdf: SVBRDF, *, quadrature: str = "coarse", progress: bool = Fals
     quadrature
         Pair quadrature of the error integral (:func:`pocketrefl.brdf.metrics.quadrature`):
         ``"coarse"`` (10,752 direction pairs), ``"default"`` or ``"fine"``.
+    max_angle_deg
+        Fit (and measure the error) over the light and view directions within this angle of
+        the normal, as :class:`pocketrefl.validate.errors.Metric` does (the project's
+        "θ ≤ 80°" variant); ``None`` takes the whole hemisphere, where the grazing Fresnel and
+        V-groove terms of the chart's Cook–Torrance references dominate the L2 error.
     progress
         Show a progress bar.
 
@@ -273,7 +294,15 @@ def fit_pbr(svbrdf: SVBRDF, *, quadrature: str = "coarse", progress: bool = Fals
     _check_svbrdf(svbrdf)
     check_method(quadrature, RESOLUTIONS, "quadrature")
     t_start = time.perf_counter()
-    tab = _tables(svbrdf.chart, quadrature)
+    if max_angle_deg is not None and not (
+        isinstance(max_angle_deg, int | float) and 0 < max_angle_deg <= 90
+    ):
+        raise InputError(
+            "max_angle_deg must be None or a number in (0, 90]",
+            field="max_angle_deg",
+            value=max_angle_deg,
+        )
+    tab = _tables(svbrdf.chart, quadrature, max_angle_deg)
     t_tables = time.perf_counter() - t_start
     ry, rx = svbrdf.resolution
     p = ry * rx
@@ -328,7 +357,8 @@ def fit_pbr(svbrdf: SVBRDF, *, quadrature: str = "coarse", progress: bool = Fals
     fit.fit_error = e.reshape(ry, rx).astype(np.float32)
     fit.info = {
         "quadrature": quadrature,
-        "pairs": int(len(pair_quadrature(quadrature))),
+        "max_angle_deg": max_angle_deg,
+        "pairs": int(tab.pairs),
         "clusters": int(len(u)),
         "tables_s": round(t_tables, 3),
         "time_s": round(time.perf_counter() - t_start, 3),
