@@ -49,3 +49,18 @@ def test_store_tiles_equal_the_in_memory_samples(res, scale_capture, tmp_path, d
         np.testing.assert_array_equal(s.target, whole.target[pix])
         np.testing.assert_array_equal(s.target_saturated, whole.target_saturated[pix])
         np.testing.assert_array_equal(s.light_off.target, whole.light_off.target[pix])
+
+
+def test_gather_tile_is_numpy_fancy_indexing():
+    from pocketrefl.scale._kernels import gather_tile
+
+    rng = np.random.default_rng(4)
+    n, P = 5, 97
+    rect = rng.random((n, P, 3), dtype=np.float32)
+    sat = rng.random((n, P)) < 0.3
+    pix = rng.choice(P, 41, replace=False).astype(np.int64)
+    vals = np.empty((41, n, 3), np.float32)
+    flags = np.empty((41, n), np.uint8)
+    gather_tile(rect, sat, pix, vals, flags)
+    np.testing.assert_array_equal(vals, rect[:, pix].transpose(1, 0, 2))
+    np.testing.assert_array_equal(flags.view(bool), sat[:, pix].T)

@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from .._shared.io import atomic_path
 from ..capture.sample import Samples
+from . import _kernels
 from .tiles import Tile, tile_layout
 
 __all__ = ["TileStore"]
@@ -76,9 +77,13 @@ class TileStore:
         self, rect: NDArray[np.float32], sat: NDArray[np.bool_], cols: NDArray[np.int64]
     ) -> None:
         """Append a block of columns (``rect`` ``(n, P, 3)``, ``sat`` ``(n, P)``) to every tile."""
+        n = rect.shape[0]
+        rect = np.ascontiguousarray(rect, dtype=np.float32)
+        sat = np.ascontiguousarray(sat, dtype=np.bool_)
         for k, pix in enumerate(self._pixels):
-            vals = np.ascontiguousarray(rect[:, pix].transpose(1, 0, 2))
-            flags = np.ascontiguousarray(sat[:, pix].T).view(np.uint8)
+            vals = np.empty((pix.size, n, 3), dtype=np.float32)
+            flags = np.empty((pix.size, n), dtype=np.uint8)
+            _kernels.gather_tile(rect, sat, pix, vals, flags)
             with open(self._file(k, "f32"), "ab") as fh:
                 fh.write(memoryview(vals).cast("B"))
             with open(self._file(k, "sat"), "ab") as fh:
