@@ -163,6 +163,9 @@ main.add_command(batch)
 from .validate._cli import validate  # noqa: E402
 
 main.add_command(validate)
+from .viewer._cli import view  # noqa: E402
+
+main.add_command(view)
 
 if __name__ == "__main__":  # pragma: no cover
     main()
