@@ -84,6 +84,9 @@ class Scan:
     ----------
     tiles
         ``(n_tiles, N, 3)`` float32 mean linear value of each tile (chart order) per frame.
+    tiles_code
+        ``(n_tiles, N, 3)`` float32 mean code value of each tile over ``max_code`` (before
+        linearization; for :func:`~pocketrefl.capture.response_estimate.estimate_response`).
     tiles_clipped
         ``(n_tiles, N)`` float32 fraction of the tile's pixels with a channel at or above the
         saturation level.
@@ -97,6 +100,7 @@ class Scan:
     """
 
     tiles: NDArray[np.float32]
+    tiles_code: NDArray[np.float32]
     tiles_clipped: NDArray[np.float32]
     target: NDArray[np.float32]
     lambertian: int
@@ -155,29 +159,37 @@ def scan_capture(
     nonempty = counts > 0
     n_t = len(chart.tiles)
 
-    def work(_: int, img: NDArray[Any]) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    def work(_: int, img: NDArray[Any]) -> tuple[NDArray[np.float32], ...]:
         codes = img[rows, cols]
         lin = lut[codes, np.arange(3)]
         sums = np.zeros((len(groups), 3))
+        csum = np.zeros((n_t, 3))
         clip = np.zeros(len(groups))
         if rows.size:
-            s = np.add.reduceat(lin.astype(np.float64), starts[nonempty], axis=0)
-            sums[nonempty] = s
-            k = np.add.reduceat((codes >= sat).any(axis=1).astype(np.float64), starts[nonempty])
-            clip[nonempty] = k
+            at = starts[nonempty]
+            sums[nonempty] = np.add.reduceat(lin.astype(np.float64), at, axis=0)
+            cs = np.add.reduceat(codes.astype(np.float64), at, axis=0)
+            csum[nonempty[:n_t]] = cs[: int(nonempty[:n_t].sum())]
+            clip[nonempty] = np.add.reduceat((codes >= sat).any(axis=1).astype(np.float64), at)
         with np.errstate(invalid="ignore", divide="ignore"):
-            return (sums / counts[:, None]).astype(np.float32), (clip / counts).astype(np.float32)
+            return (
+                (sums / counts[:, None]).astype(np.float32),
+                (csum / (counts[:n_t, None] * max_code)).astype(np.float32),
+                (clip / counts).astype(np.float32),
+            )
 
     n = len(src)
     tiles = np.full((n_t, n, 3), np.nan, np.float32)
+    tcode = np.full((n_t, n, 3), np.nan, np.float32)
     clipped = np.zeros((n_t, n), np.float32)
     target = np.full((grid * grid, n), np.nan, np.float32)
     from rich.progress import Progress
 
     with Progress(disable=not progress, transient=True) as bar:
         task = bar.add_task("scanning frames", total=n)
-        for i, (m, c) in src.map(work):
+        for i, (m, code, c) in src.map(work):
             tiles[:, i] = m[:n_t]
+            tcode[:, i] = code
             clipped[:, i] = c[:n_t]
             target[:, i] = m[n_t:].mean(axis=1)
             bar.advance(task)
@@ -189,6 +201,7 @@ def scan_capture(
     )
     return Scan(
         tiles=tiles,
+        tiles_code=tcode,
         tiles_clipped=clipped,
         target=target,
         lambertian=chart.index(chart.lambertian.name),

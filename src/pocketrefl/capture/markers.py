@@ -16,7 +16,8 @@ to ``corners_mm`` one to one. :func:`fit_markers` then
 1. drops, per marker, the frames whose corners lie more than ``OUTLIER_PX`` (or 4 robust
    standard deviations) from the per-corner median over frames, and averages the rest;
 2. fits each surface's homography (mm → px) to all its markers' corners by least squares
-   (RANSAC first when it has 3 or more markers, dropping a marker that disagrees);
+   (RANSAC first when it has 5 or more markers, dropping a marker that disagrees: with
+   4, any one of them fits some homography exactly);
 3. checks that the camera did not move: the median corner displacement of each frame from the
    average position must stay under ``MOVE_PX``.
 
@@ -44,6 +45,7 @@ __all__ = [
     "marker_layout",
     "detect_in_image",
     "detect_markers",
+    "refine_corners",
     "fit_markers",
     "DETECT_FRAMES",
     "OUTLIER_PX",
@@ -184,31 +186,120 @@ def _grey(img: NDArray[Any]) -> NDArray[np.uint8]:
 
 
 def detect_in_image(
-    img: NDArray[Any], dictionaries: Iterable[str], *, scale: int | None = None
+    img: NDArray[Any],
+    dictionaries: Iterable[str],
+    *,
+    scale: int | None = None,
+    wanted: Iterable[int] | None = None,
 ) -> dict[int, tuple[NDArray[np.float64], bool]]:
     """Markers found in one RGB frame: ``{id: ((4, 2) corners px, mirrored)}``.
 
-    Corners are in OpenCV's order of the printed marker, in this project's pixel convention;
-    ``mirrored`` is True for a marker found in the horizontally flipped frame. ``scale`` is the
-    upsampling factor (default: enough for a longer side of ``MIN_DETECT_PX``).
+    Corners are in OpenCV's order of the printed marker, in this project's pixel convention,
+    refined by :func:`refine_corners` on the frame itself; ``mirrored`` is True for a marker
+    found in the horizontally flipped frame. ``scale`` is the upsampling factor (default:
+    enough for a longer side of ``MIN_DETECT_PX``); when some of the ``wanted`` ids are not
+    found, the next larger factor is tried too (small markers come and go with the factor).
     """
     g = _grey(img)
+    gf = g.astype(np.float32)
     h, w = g.shape
-    s = max(1, math.ceil(MIN_DETECT_PX / max(h, w))) if scale is None else int(scale)
-    big = cv2.resize(g, (w * s, h * s), interpolation=cv2.INTER_CUBIC) if s > 1 else g
+    s0 = max(1, math.ceil(MIN_DETECT_PX / max(h, w))) if scale is None else int(scale)
+    want = None if wanted is None else set(wanted)
     out: dict[int, tuple[NDArray[np.float64], bool]] = {}
-    for mirrored in (False, True):
-        im = cv2.flip(big, 1) if mirrored else big
-        for name in dictionaries:
-            corners, ids, _ = _detector(name).detectMarkers(im)
-            if ids is None:
-                continue
-            for c, i in zip(corners, ids.ravel(), strict=True):
-                p = (np.asarray(c, np.float64).reshape(4, 2) + 0.5) / s  # to pixel-corner origin
-                if mirrored:
-                    p[:, 0] = w - p[:, 0]
-                if int(i) not in out:
-                    out[int(i)] = (p, mirrored)
+    for s in (s0, s0 + 1):
+        if s > s0 and (want is None or want <= set(out)):
+            break
+        big = cv2.resize(g, (w * s, h * s), interpolation=cv2.INTER_CUBIC) if s > 1 else g
+        for mirrored in (False, True):
+            im = cv2.flip(big, 1) if mirrored else big
+            for name in dictionaries:
+                det = _detector(name)
+                corners, ids, _ = det.detectMarkers(im)
+                if ids is None:
+                    continue
+                cells = int(det.getDictionary().markerSize) + 2
+                for c, i in zip(corners, ids.ravel(), strict=True):
+                    p = (np.asarray(c, np.float64).reshape(4, 2) + 0.5) / s  # pixel corners
+                    if mirrored:
+                        p[:, 0] = w - p[:, 0]
+                    if int(i) not in out:
+                        out[int(i)] = (refine_corners(gf, p, cells), mirrored)
+    return out
+
+
+def _edge_points(
+    g: NDArray[np.float32],
+    a: NDArray[np.float64],
+    b: NDArray[np.float64],
+    out: NDArray[Any],
+    half: float,
+    n: int = 24,
+) -> NDArray[np.float64]:
+    """Sub-pixel points of the dark-to-bright edge near the side ``a``–``b`` of a marker.
+
+    Intensity profiles are sampled across the side (bilinear, ``half`` px either way, along
+    the outward normal ``out``) at ``n`` places away from the corners; each gives the point
+    where the profile crosses halfway between its darkest and brightest samples.
+    """
+    u = np.linspace(-half, half, 33)
+    t = np.linspace(0.2, 0.8, n)
+    q = a[None, :] + t[:, None] * (b - a)[None, :]
+    pts = q[:, None, :] + u[None, :, None] * out[None, None, :]  # (n, 33, 2), pixel corners
+    mx = (pts[..., 0] - 0.5).astype(np.float32)
+    my = (pts[..., 1] - 0.5).astype(np.float32)
+    prof = cv2.remap(g, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    found = []
+    for k in range(n):
+        p = prof[k].astype(np.float64)
+        lo, hi = p[: len(p) // 3].mean(), p[-(len(p) // 3) :].mean()
+        if hi - lo < 8.0:  # too little contrast to place the edge
+            continue
+        mid = 0.5 * (lo + hi)
+        above = np.flatnonzero(p >= mid)
+        if above.size == 0 or above[0] == 0:
+            continue
+        j = int(above[0])
+        f = (mid - p[j - 1]) / (p[j] - p[j - 1]) if p[j] != p[j - 1] else 0.5
+        found.append(q[k] + (u[j - 1] + f * (u[j] - u[j - 1])) * out)
+    return np.array(found)
+
+
+def refine_corners(
+    g: NDArray[np.float32], corners: NDArray[np.float64], cells: int
+) -> NDArray[np.float64]:
+    """Corners of a marker's outer border from straight lines fitted to its four edges.
+
+    A plane's straight edges stay straight in a pinhole image, so each side's sub-pixel edge
+    points (:func:`_edge_points`) are fitted with a line (total least squares) and adjacent
+    lines intersected. ``cells`` is the marker's width in cells, border included (the profile
+    reaches 0.8 of a cell either side). Corners whose edges have too few points are kept.
+    """
+    c = np.asarray(corners, np.float64)
+    centre = c.mean(axis=0)
+    lines = []
+    for k in range(4):
+        a, b = c[k], c[(k + 1) % 4]
+        d = (b - a) / max(np.linalg.norm(b - a), 1e-9)
+        nrm = np.array([d[1], -d[0]])
+        if np.dot(nrm, 0.5 * (a + b) - centre) < 0:
+            nrm = -nrm
+        half = 0.8 * np.linalg.norm(b - a) / cells
+        pts = _edge_points(g, a, b, nrm, max(half, 1.0))
+        if len(pts) < 6:
+            return c
+        m = pts.mean(axis=0)
+        _, _, vt = np.linalg.svd(pts - m)
+        lines.append((m, vt[0]))
+    out = np.empty_like(c)
+    for k in range(4):
+        (p0, d0), (p1, d1) = lines[(k - 1) % 4], lines[k]
+        A = np.array([d0, -d1]).T
+        if abs(np.linalg.det(A)) < 1e-9:
+            return c
+        s = np.linalg.solve(A, p1 - p0)
+        out[k] = p0 + s[0] * d0
+    if np.abs(out - c).max() > 2.0:  # the lines disagree with the detection: keep it
+        return c
     return out
 
 
@@ -248,7 +339,7 @@ def detect_markers(
     dicts = layout.dictionaries
     wanted = set(layout.ids)
     found: dict[int, dict[int, tuple[NDArray[np.float64], bool]]] = {}
-    for i, det in src.map(lambda _, img: detect_in_image(img, dicts), idx):
+    for i, det in src.map(lambda _, img: detect_in_image(img, dicts, wanted=wanted), idx):
         found[i] = {k: v for k, v in det.items() if k in wanted}
     return Detections(idx, found, (int(src.shape[0]), int(src.shape[1])))
 
@@ -319,7 +410,7 @@ def _fit_surface(
     mm = np.concatenate([m.corners_mm for m in have]).astype(np.float64)
     px = np.concatenate([corners[m.id] for m in have]).astype(np.float64)
     rejected: list[int] = []
-    if len(have) >= 3:
+    if len(have) >= 5:  # 4 markers fit any homography: one misplaced cannot be told apart
         _, mask = cv2.findHomography(mm, px, cv2.RANSAC, 2.0)
         if mask is not None:
             per = mask.reshape(len(have), 4).all(axis=1)
