@@ -154,6 +154,9 @@ main.add_command(inspect)
 from .chart._cli import chart  # noqa: E402
 
 main.add_command(chart)
+from .export._cli import export  # noqa: E402
+
+main.add_command(export)
 from .render._cli import render_cmd  # noqa: E402
 
 main.add_command(render_cmd)
