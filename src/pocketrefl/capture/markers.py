@@ -52,7 +52,7 @@ __all__ = [
     "MOVE_PX",
 ]
 
-DETECT_FRAMES = 40
+DETECT_FRAMES = 30
 """Frames examined for markers, spread evenly over the capture."""
 OUTLIER_PX = 1.5
 """A frame's detection of a marker is an outlier beyond this distance from the median (px)."""
@@ -191,14 +191,17 @@ def detect_in_image(
     *,
     scale: int | None = None,
     wanted: Iterable[int] | None = None,
+    views: tuple[bool, ...] = (False, True),
 ) -> dict[int, tuple[NDArray[np.float64], bool]]:
     """Markers found in one RGB frame: ``{id: ((4, 2) corners px, mirrored)}``.
 
     Corners are in OpenCV's order of the printed marker, in this project's pixel convention,
     refined by :func:`refine_corners` on the frame itself; ``mirrored`` is True for a marker
     found in the horizontally flipped frame. ``scale`` is the upsampling factor (default:
-    enough for a longer side of ``MIN_DETECT_PX``); when some of the ``wanted`` ids are not
-    found, the next larger factor is tried too (small markers come and go with the factor).
+    enough for a longer side of ``MIN_DETECT_PX``). The frame is searched in each of ``views``
+    (False: as it is, True: mirrored), at ``scale`` and then at the next larger factor (small
+    markers come and go with it); with ``wanted`` ids the search stops as soon as all of them
+    are found.
     """
     g = _grey(img)
     gf = g.astype(np.float32)
@@ -206,24 +209,28 @@ def detect_in_image(
     s0 = max(1, math.ceil(MIN_DETECT_PX / max(h, w))) if scale is None else int(scale)
     want = None if wanted is None else set(wanted)
     out: dict[int, tuple[NDArray[np.float64], bool]] = {}
-    for s in (s0, s0 + 1):
-        if s > s0 and (want is None or want <= set(out)):
+    big = None
+    for s, mirrored in [(s, m) for s in (s0, s0 + 1) for m in views]:
+        if want is not None and want <= set(out):
             break
-        big = cv2.resize(g, (w * s, h * s), interpolation=cv2.INTER_CUBIC) if s > 1 else g
-        for mirrored in (False, True):
-            im = cv2.flip(big, 1) if mirrored else big
-            for name in dictionaries:
-                det = _detector(name)
-                corners, ids, _ = det.detectMarkers(im)
-                if ids is None:
+        if want is None and s > s0:
+            break
+        if big is None or big.shape[0] != h * s:
+            big = cv2.resize(g, (w * s, h * s), interpolation=cv2.INTER_CUBIC) if s > 1 else g
+        im = cv2.flip(big, 1) if mirrored else big
+        for name in dictionaries:
+            det = _detector(name)
+            corners, ids, _ = det.detectMarkers(im)
+            if ids is None:
+                continue
+            cells = int(det.getDictionary().markerSize) + 2
+            for c, i in zip(corners, ids.ravel(), strict=True):
+                if int(i) in out:
                     continue
-                cells = int(det.getDictionary().markerSize) + 2
-                for c, i in zip(corners, ids.ravel(), strict=True):
-                    p = (np.asarray(c, np.float64).reshape(4, 2) + 0.5) / s  # pixel corners
-                    if mirrored:
-                        p[:, 0] = w - p[:, 0]
-                    if int(i) not in out:
-                        out[int(i)] = (refine_corners(gf, p, cells), mirrored)
+                p = (np.asarray(c, np.float64).reshape(4, 2) + 0.5) / s  # pixel corners
+                if mirrored:
+                    p[:, 0] = w - p[:, 0]
+                out[int(i)] = (refine_corners(gf, p, cells), mirrored)
     return out
 
 
@@ -339,7 +346,15 @@ def detect_markers(
     dicts = layout.dictionaries
     wanted = set(layout.ids)
     found: dict[int, dict[int, tuple[NDArray[np.float64], bool]]] = {}
-    for i, det in src.map(lambda _, img: detect_in_image(img, dicts, wanted=wanted), idx):
+    # the first frame tells whether the view is mirrored; the others search that way only
+    first = detect_in_image(src.read(idx[0]), dicts, wanted=wanted)
+    votes = [v[1] for k, v in first.items() if k in wanted]
+    views = (sum(votes) > len(votes) / 2,) if votes else (False, True)
+
+    def detect(i: int, img: NDArray[Any]) -> dict[int, tuple[NDArray[np.float64], bool]]:
+        return first if i == idx[0] else detect_in_image(img, dicts, wanted=wanted, views=views)
+
+    for i, det in src.map(detect, idx):
         found[i] = {k: v for k, v in det.items() if k in wanted}
     return Detections(idx, found, (int(src.shape[0]), int(src.shape[1])))
 
