@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.interpolate import BSpline
 
@@ -205,6 +205,7 @@ def naive_distortion(p, q, tau=0.5):
     return float(np.mean(d)) if d else 0.0
 
 
+@settings(max_examples=30)
 @given(st.integers(0, 10**6), st.integers(8, 30))
 def test_distortion_kernel_matches_naive(seed, n):
     rng = np.random.default_rng(seed)

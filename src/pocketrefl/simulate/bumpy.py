@@ -54,6 +54,7 @@ def bumpy_target(
     size_mm: tuple[float, float] = (100.0, 100.0),
     resolution: int = 512,
     chart: Chart | None = None,
+    heightfield_options: dict[str, float] | None = None,
 ) -> Any:
     """An SVBRDF of one material over a height field, with its tangent-space normal map.
 
@@ -67,6 +68,9 @@ def bumpy_target(
         Seed of the height field, target size (mm) and texels per side.
     chart
         The chart its lobes refer to (default :func:`~.caps.caps_chart`).
+    heightfield_options
+        Keyword arguments of the height-field builder (e.g. ``{"pitch_mm": 30}`` for a coarse
+        weave).
 
     Returns
     -------
@@ -94,7 +98,7 @@ def bumpy_target(
     sp = split(chart.specular[names.index(ref)].brdf)
     r = int(resolution)
     res = (r, r)
-    hgt = HEIGHTFIELD_METHODS[kind](size_mm, res, seed)
+    hgt = HEIGHTFIELD_METHODS[kind](size_mm, res, seed, **(heightfield_options or {}))
     n = normal_map(hgt, size_mm).astype(np.float32)
     d = np.asarray(sp.d if albedo is None else albedo, np.float32)
     s = np.asarray(sp.s, np.float32)
@@ -185,6 +189,7 @@ def simulate_bumpy_capture(
     seed: int = 0,
     target_resolution: int = 512,
     tube_mm: float = BUMPY_TUBE_MM,
+    heightfield_options: dict[str, float] | None = None,
     progress: bool = True,
 ) -> Path:
     """Simulate a two-sweep capture of a bumpy target beside the chart with caps.
@@ -196,7 +201,13 @@ def simulate_bumpy_capture(
     from .scene import DEFAULT_GAP_MM
     from .simulate import simulate_capture
 
-    sv = bumpy_target(kind, material, seed=seed, resolution=target_resolution)
+    sv = bumpy_target(
+        kind,
+        material,
+        seed=seed,
+        resolution=target_resolution,
+        heightfield_options=heightfield_options,
+    )
     x_center = 0.5 * (DEFAULT_GAP_MM + float(sv.chart.size_mm[0]))  # Scene.x_center
     path, passes = two_pass_path(
         frames_per_pass, frames_per_pass, x_center=x_center, seed=seed, length_mm=tube_mm
