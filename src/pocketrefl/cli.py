@@ -160,6 +160,9 @@ main.add_command(export)
 from .render._cli import render_cmd  # noqa: E402
 
 main.add_command(render_cmd)
+from .report._cli import report  # noqa: E402
+
+main.add_command(report)
 from .scale._cli import batch  # noqa: E402
 
 main.add_command(batch)

@@ -315,6 +315,7 @@ def reconstruct(
     scheduler: str | None = None,
     resume: bool = True,
     normals: bool = False,
+    diagnostics: bool = False,
 ) -> ReconstructResult:
     """Reconstruct the SVBRDF of a capture folder (formats.md) and write it to ``out``.
 
@@ -353,6 +354,11 @@ def reconstruct(
         along y and x): recover the normal map first, then reconstruct the y sweeps with each
         texel divided by the Lambertian cap at its normal; the SVBRDF gets the ``normal`` map.
         Runs in memory (never tiled).
+    diagnostics
+        Also write ``diagnostics.npz`` into ``out``: the chart tiles' sequences before and
+        after alignment, the canonical reference and the candidate neighbourhoods
+        (:mod:`pocketrefl.report.diagnostics`; a tiled run has no per-tile sequences), which
+        ``pocketrefl report`` shows. Off by default (the output is then unchanged).
     """
     timings = Timings()
     with timings.stage("load"):
@@ -429,7 +435,12 @@ def reconstruct(
     if out is not None:
         with timings.stage("write"):
             sv.metadata["timings"] = timings.as_dict()
-            path = save(sv, out, extra_files=capture_files(cap, extra_files))
+            files = capture_files(cap, extra_files)
+            if diagnostics:
+                from .report.diagnostics import with_diagnostics
+
+                files = with_diagnostics(files, diag)
+            path = save(sv, out, extra_files=files)
     if work is not None:
         shutil.rmtree(work, ignore_errors=True)
     return ReconstructResult(sv, path, timings, diag["reference"], diag["neighbourhoods"], diag)
