@@ -157,6 +157,9 @@ main.add_command(chart)
 from .export._cli import export  # noqa: E402
 
 main.add_command(export)
+from .normals._cli import normals  # noqa: E402
+
+main.add_command(normals)
 from .render._cli import render_cmd  # noqa: E402
 
 main.add_command(render_cmd)
