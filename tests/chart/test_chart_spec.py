@@ -26,13 +26,13 @@ def _write(tmp_path, d):
 
 def test_default_chart_is_valid():
     chart = load_chart()
-    assert chart.size_mm.tolist() == [85.0, 55.0]
+    assert chart.size_mm.tolist() == [85.0, 75.0]  # 85 x 55 of tiles, two 10 mm marker strips
     assert len(chart.tiles) == 24
     assert chart.lambertian.brdf.diffuse.tolist() == [0.8, 0.8, 0.8]
     assert len(chart.specular) == 23
     assert len(set(chart.names)) == 24
     for t in chart.tiles:  # every tile inside the chart
-        assert 0 <= t.rect_mm[0] < t.rect_mm[2] <= 85 and 0 <= t.rect_mm[1] < t.rect_mm[3] <= 55
+        assert 0 <= t.rect_mm[0] < t.rect_mm[2] <= 85 and 10 <= t.rect_mm[1] < t.rect_mm[3] <= 65
 
 
 def test_round_trip(tmp_path):
@@ -91,8 +91,8 @@ CASES = {
     "version": (lambda d: d.__setitem__("format", "pocketrefl-chart/2"), ["major version", "2"]),
     "wrong kind": (lambda d: d.__setitem__("format", "pocketrefl-capture/1"), ["not a"]),
     "duplicate marker": (
-        lambda d: d.__setitem__("markers", [{"id": 3}, {"id": 3}]),
-        ["duplicate marker id", "markers[1]"],
+        lambda d: d["markers"][1].__setitem__("id", d["markers"][0]["id"]),
+        ["duplicate marker id", "markers[1]", "also markers[0]"],
     ),
     "nan rect": (
         lambda d: d["tiles"][1].__setitem__("rect_mm", [1, float("nan"), 5, 9]),

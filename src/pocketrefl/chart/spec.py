@@ -19,6 +19,7 @@ from .._shared.errors import InputError
 from .._shared.io import write_json_atomic
 from .._shared.validation import check_format, read_json
 from ..brdf import BRDF, from_descriptor
+from .markers import convex_overlap, disk_overlaps, marker_corners
 
 __all__ = ["Chart", "Tile", "Cap", "load_chart", "save_chart", "chart_from_dict", "FORMAT"]
 
@@ -36,14 +37,18 @@ class Tile:
     rect_mm: NDArray[np.float64]
     descriptor: dict[str, Any]
     brdf: BRDF
+    source: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        d: dict[str, Any] = {
             "name": self.name,
             "role": self.role,
             "rect_mm": [float(v) for v in self.rect_mm],
             "brdf": self.descriptor,
         }
+        if self.source is not None:
+            d["source"] = self.source
+        return d
 
 
 @dataclass
@@ -80,6 +85,11 @@ class Chart:
     markers: list[dict[str, Any]] = field(default_factory=list)
     extra: dict[str, Any] = field(default_factory=dict)
     path: Path | None = None
+
+    @property
+    def target_card(self) -> dict[str, Any] | None:
+        """The printed frame around the target (``target_card``, formats.md), if any."""
+        return self.extra.get("target_card")
 
     @property
     def lambertian(self) -> Tile:
@@ -127,6 +137,91 @@ def _numbers(v: Any, n: int, file: Any, field: str) -> NDArray[np.float64]:
     if a is None or a.shape != (n,) or not np.all(np.isfinite(a)):
         raise InputError(f"expected {n} finite numbers", file=file, field=field, value=v)
     return a
+
+
+def _inside(c: NDArray[np.float64], rect: Any) -> bool:
+    x0, y0, x1, y1 = (float(v) for v in rect)
+    return bool(np.all((c[:, 0] >= x0) & (c[:, 0] <= x1) & (c[:, 1] >= y0) & (c[:, 1] <= y1)))
+
+
+def _clear_of(c, field: str, placed: list[tuple[str, Any]], file: Any) -> None:
+    for other, poly in placed:
+        if convex_overlap(c, poly):
+            raise InputError(
+                f"marker overlaps {other}",
+                file=file,
+                field=f"{field}.corners_mm",
+                value=np.round(c, 6).tolist(),
+                hint="Give each marker its own area of the card, with a white margin",
+            )
+
+
+def _chart_markers(markers: Any, size, tiles: list[Tile], caps: list[Cap], file, ids) -> None:
+    """Chart markers: known dictionary, 4 corners on the card, clear of tiles, caps, markers."""
+    if not isinstance(markers, list):
+        raise InputError("markers must be a list", file=file, field="markers", value=markers)
+    placed: list[tuple[str, Any]] = [(f"tile {t.name!r}", t.rect_mm) for t in tiles]
+    for i, m in enumerate(markers):
+        f = f"markers[{i}]"
+        c = marker_corners(m, file=file, field=f, ids=ids)
+        if not _inside(c, [0.0, 0.0, size[0], size[1]]):
+            raise InputError(
+                f"marker lies outside the chart ({size[0]:g} x {size[1]:g} mm)",
+                file=file,
+                field=f"{f}.corners_mm",
+                value=m["corners_mm"],
+            )
+        _clear_of(c, f, placed, file)
+        for cap in caps:
+            if disk_overlaps(cap.center_mm, cap.base_radius_mm, c):
+                raise InputError(
+                    f"marker overlaps cap {cap.name!r}",
+                    file=file,
+                    field=f"{f}.corners_mm",
+                    value=m["corners_mm"],
+                )
+        placed.append((f"markers[{i}]", c))
+
+
+def _target_card(card: Any, file: Any, ids: dict[Any, str]) -> None:
+    """``target_card``: a positive window, markers outside it (and inside ``card_rect_mm``)."""
+    f = "target_card"
+    if not isinstance(card, dict):
+        raise InputError("target_card must be a JSON object", file=file, field=f, value=card)
+    win = _numbers(card.get("window_mm"), 2, file, f"{f}.window_mm")
+    if np.any(win <= 0):
+        raise InputError(
+            "the window must have a positive size", file=file, field=f"{f}.window_mm", value=win
+        )
+    outline = None
+    if card.get("card_rect_mm") is not None:
+        outline = _numbers(card["card_rect_mm"], 4, file, f"{f}.card_rect_mm")
+        if not (
+            outline[0] <= 0 and outline[1] <= 0 and outline[2] >= win[0] and outline[3] >= win[1]
+        ):
+            raise InputError(
+                "card_rect_mm must hold the window [0, 0, W, H]",
+                file=file,
+                field=f"{f}.card_rect_mm",
+                value=card["card_rect_mm"],
+                hint="Give the card's outline [x0, y0, x1, y1] in the target's frame",
+            )
+    markers = card.get("markers", [])
+    if not isinstance(markers, list):
+        raise InputError("markers must be a list", file=file, field=f"{f}.markers", value=markers)
+    placed: list[tuple[str, Any]] = [("the window", [0.0, 0.0, win[0], win[1]])]
+    for i, m in enumerate(markers):
+        fm = f"{f}.markers[{i}]"
+        c = marker_corners(m, file=file, field=fm, ids=ids)
+        if outline is not None and not _inside(c, outline):
+            raise InputError(
+                "marker lies outside the card (card_rect_mm)",
+                file=file,
+                field=f"{fm}.corners_mm",
+                value=m["corners_mm"],
+            )
+        _clear_of(c, fm, placed, file)
+        placed.append((fm, c))
 
 
 def chart_from_dict(d: Any, *, file: Any = None, base: Path | None = None) -> Chart:
@@ -196,7 +291,10 @@ def chart_from_dict(d: Any, *, file: Any = None, base: Path | None = None) -> Ch
                 hint="Give the tile's known BRDF (formats.md descriptors)",
             )
         brdf = from_descriptor(t["brdf"], file=file, field=f"{f}.brdf", base=base)
-        tiles.append(Tile(name, role, rect, t["brdf"], brdf))
+        source = t.get("source")
+        tiles.append(
+            Tile(name, role, rect, t["brdf"], brdf, None if source is None else str(source))
+        )
     n_lamb = sum(t.role == "lambertian" for t in tiles)
     if n_lamb != 1:
         raise InputError(
@@ -249,20 +347,10 @@ def chart_from_dict(d: Any, *, file: Any = None, base: Path | None = None) -> Ch
         brdf = from_descriptor(c["brdf"], file=file, field=f"{f}.brdf", base=base)
         caps.append(Cap(str(c.get("name", f"cap{i}")), role, centre, rb, rs, c["brdf"], brdf))
     markers = d.get("markers", []) or []
-    if not isinstance(markers, list):
-        raise InputError("markers must be a list", file=file, field="markers", value=markers)
-    ids: dict[Any, int] = {}
-    for i, m in enumerate(markers):
-        if not isinstance(m, dict) or "id" not in m:
-            raise InputError("a marker needs an 'id'", file=file, field=f"markers[{i}]", value=m)
-        if m["id"] in ids:
-            raise InputError(
-                f"duplicate marker id (also markers[{ids[m['id']]}])",
-                file=file,
-                field=f"markers[{i}].id",
-                value=m["id"],
-            )
-        ids[m["id"]] = i
+    ids: dict[Any, str] = {}
+    _chart_markers(markers, size, tiles, caps, file, ids)
+    if d.get("target_card") is not None:
+        _target_card(d["target_card"], file, ids)
     known = {"format", "name", "size_mm", "tiles", "caps", "markers"}
     extra = {k: v for k, v in d.items() if k not in known}
     return Chart(

@@ -1,0 +1,215 @@
+"""Chart design (method.md §3): graph, geodesic pair, farthest points, max-error picks."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from chart_design_naive import distances, geodesic, select
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import nnls
+
+from pocketrefl import InputError
+from pocketrefl.brdf import from_descriptor, load_database, lobe_distance, save_merl, split
+from pocketrefl.chart import chart_from_dict
+from pocketrefl.chart.design import (
+    design_chart,
+    distances_from_gram,
+    geodesic_distances,
+    geodesic_pair,
+    lobe_gram,
+    read_members,
+    reconstruction_errors,
+    select_representatives,
+)
+
+
+def _vectors(seed, n, dim=12):
+    """Non-negative 'lobes': random smooth bumps on a 1D grid (like sampled lobes)."""
+    rng = np.random.default_rng(seed)
+    x = np.linspace(0, 1, dim)
+    c = rng.uniform(0, 1, n)
+    w = rng.uniform(0.05, 0.4, n)
+    return np.exp(-(((x[None, :] - c[:, None]) / w[:, None]) ** 2)) * rng.uniform(0.5, 2, (n, 1))
+
+
+@settings(max_examples=40)
+@given(st.integers(0, 10_000), st.integers(4, 14), st.integers(1, 4))
+def test_geodesic_distances_match_floyd_warshall(seed, n, k):
+    V = _vectors(seed, n, dim=3)
+    D = distances(V)
+    np.testing.assert_allclose(geodesic_distances(D, k), geodesic(D, k), rtol=1e-12, atol=1e-12)
+
+
+def test_geodesic_pair_is_the_ends_of_an_arc():
+    # points on a 300° arc of the unit circle: the direct farthest pair is about a diameter
+    # apart (chord 2), the geodesic farthest pair is the two ends (arc length 5π/3)
+    t = np.linspace(0, 5 * np.pi / 3, 31)
+    P = np.stack([np.cos(t), np.sin(t)], axis=1)
+    D = distances(P)
+    assert geodesic_pair(geodesic_distances(D, 2)) == (0, 30)
+    i, j = geodesic_pair(geodesic_distances(D, None))
+    assert (i, j) != (0, 30) and D[i, j] == pytest.approx(np.max(D))
+    # on the 1-NN graph (joined where it falls apart) the geodesic walks the 30 chords
+    np.testing.assert_allclose(geodesic_distances(D, 1)[0, 30], 30 * D[0, 1], rtol=1e-9)
+
+
+def test_disconnected_graph_is_joined_by_the_shortest_bridge():
+    # two clusters far apart: 1-NN graphs fall apart, the bridge is the closest cross pair
+    P = np.array([[0.0], [1.0], [2.0], [10.0], [11.5], [13.5]])
+    D = distances(P)
+    G = geodesic_distances(D, 1)
+    assert np.all(np.isfinite(G))
+    assert G[0, 5] == pytest.approx(13.5)  # along the line, through the 2 -> 10 bridge
+    np.testing.assert_allclose(G, geodesic(D, 1))
+
+
+@settings(max_examples=30)
+@given(st.integers(0, 10_000), st.integers(1, 6))
+def test_reconstruction_errors_match_scipy_nnls(seed, k):
+    V = _vectors(seed, 12)
+    g = V @ V.T
+    picks = [3, 7, 1, 10, 5]
+    D = distances(V)
+    got = reconstruction_errors(g, picks, k=k)
+    for m in range(len(V)):
+        near = sorted(picks, key=lambda p: (D[m, p], picks.index(p)))[:k]
+        _, r = nnls(V[near].T, V[m])
+        want = 0.0 if m in picks else r / np.linalg.norm(V[m])
+        assert got[m] == pytest.approx(want, abs=1e-7)
+
+
+def test_large_sets_give_the_same_errors():
+    # from 64 members on the NNLS problems go to the parallel batch solver
+    V = _vectors(5, 80)
+    picks = list(range(0, 80, 7))
+    D = distances(V)
+    got = reconstruction_errors(V @ V.T, picks, k=8)
+    for m in range(80):
+        near = sorted(picks, key=lambda p: (D[m, p], picks.index(p)))[:8]
+        want = 0.0 if m in picks else nnls(V[near].T, V[m])[1] / np.linalg.norm(V[m])
+        assert got[m] == pytest.approx(want, abs=1e-7)
+
+
+def test_exact_mixtures_have_zero_error():
+    # members that are non-negative mixtures of the picks are reconstructed exactly
+    B = np.eye(4)
+    rng = np.random.default_rng(1)
+    V = np.vstack([B, rng.uniform(0, 1, (5, 4))])
+    err = reconstruction_errors(V @ V.T, [0, 1, 2, 3], k=4)
+    np.testing.assert_allclose(err, 0.0, atol=1e-7)
+    # and a member orthogonal to every pick has error 1 (nothing of it can be rebuilt)
+    assert reconstruction_errors(B @ B.T, [0, 1], k=2)[3] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("graph_k", [None, 2, 4])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_selection_matches_the_naive_reference(seed, graph_k):
+    V = _vectors(seed, 16)
+    picks, errs = select(V, threshold=0.03, k=4, graph_k=graph_k, farthest=4)
+    d = select_representatives(V @ V.T, threshold=0.03, k=4, graph_k=graph_k, farthest=4)
+    assert d.picks == picks
+    np.testing.assert_allclose(d.errors, errs, atol=1e-7)
+    assert d.phases[:2] == ["geodesic-pair"] * 2 and set(d.phases[2:4]) == {"farthest"}
+    assert d.converged and np.max(d.errors) < 0.03
+
+
+@settings(max_examples=15)
+@given(st.integers(0, 10_000), st.sampled_from([0.02, 0.05, 0.1, 0.3]))
+def test_a_run_answers_for_every_higher_threshold(seed, t):
+    V = _vectors(seed, 14)
+    g = V @ V.T
+    full = select_representatives(g, threshold=0.0, k=3, farthest=3)
+    alone = select_representatives(g, threshold=t, k=3, farthest=3)
+    assert len(set(full.picks)) == len(full.picks)
+    assert full.count_at(t) == len(alone.picks)
+    assert alone.picks == full.picks[: len(alone.picks)]
+    np.testing.assert_array_equal(reconstruction_errors(g, alone.picks, k=3), alone.errors)
+
+
+def test_max_picks_and_bad_settings():
+    V = _vectors(3, 10)
+    d = select_representatives(V @ V.T, threshold=0.0, max_picks=5, farthest=3)
+    assert len(d.picks) == 5 and not d.converged
+    for kw, field in [
+        ({"threshold": -1}, "threshold"),
+        ({"k": 0}, "k"),
+        ({"graph_k": 0}, "graph_k"),
+        ({"farthest": 1}, "farthest"),
+        ({"max_picks": 1}, "max_picks"),
+    ]:
+        with pytest.raises(InputError, match=field):
+            select_representatives(V @ V.T, **kw)
+    with pytest.raises(InputError, match="gram"):
+        select_representatives(np.ones((1, 1)))
+
+
+def test_gram_distances_are_eq4():
+    lobes = [
+        split(
+            from_descriptor(
+                {
+                    "model": "microfacet",
+                    "distribution": "ggx",
+                    "alpha": a,
+                    "fresnel": {"type": "dielectric", "eta": 1.5},
+                }
+            )
+        ).lobe
+        for a in (0.1, 0.3)
+    ]
+    D = distances_from_gram(lobe_gram(lobes, resolution="coarse"))
+    assert D[0, 1] == pytest.approx(lobe_distance(*lobes, resolution="coarse"), rel=1e-6)
+    assert D[0, 0] == 0.0
+
+
+@pytest.fixture(scope="module")
+def metals():
+    return read_members(category=["rubber", "resin", "paper"])
+
+
+def test_design_chart_is_a_valid_chart_with_markers(metals, tmp_path):
+    chart, report = design_chart(metals, threshold=0.1, resolution="coarse", name="metals")
+    c = chart_from_dict(json.loads(json.dumps(chart)))
+    n = report["representatives"]
+    assert len(c.specular) == n and len(c.tiles) == n + 1
+    assert {t.name for t in c.specular} <= {m.name for m in metals}
+    assert report["converged"] and report["max_error"] < 0.1
+    assert c.markers and c.target_card["window_mm"] == [100.0, 100.0]
+    ids = [m["id"] for m in c.markers] + [m["id"] for m in c.target_card["markers"]]
+    assert len(set(ids)) == len(ids)
+    counts = {r["threshold"]: r["count"] for r in report["counts"]}
+    assert counts[0.1] == n
+    assert np.all(np.diff([counts[t] for t in sorted(counts)]) <= 0)  # fewer for looser ones
+    picked = {m["name"] for m in report["materials"] if m["pick"] is not None}
+    assert picked == {t.name for t in c.specular}
+    assert max(m["error"] for m in report["materials"]) == pytest.approx(report["max_error"])
+
+
+def test_design_from_a_folder_of_merl_files(tmp_path):
+    mats = load_database(category="metal")[:4]
+    folder = tmp_path / "merl"
+    folder.mkdir()
+    for m in mats:
+        save_merl(m.brdf(), folder / f"{m.name}.binary", resolution=(16, 16, 32))
+    members = read_members(folder)
+    assert [m.name for m in members] == sorted(m.name for m in mats)
+    chart, _ = design_chart(
+        members, threshold=0.0, max_tiles=3, farthest=2, resolution="coarse", base=tmp_path
+    )
+    files = [t["brdf"]["file"] for t in chart["tiles"][1:]]
+    assert len(files) == 3 and all(f.startswith("merl/") for f in files)
+    chart_from_dict(chart, base=tmp_path)
+    with pytest.raises(InputError, match="no categories"):
+        read_members(folder, category="metal")
+    with pytest.raises(InputError, match="no MERL"):
+        read_members(tmp_path)
+
+
+def test_bad_selections_are_input_errors():
+    with pytest.raises(InputError, match="categor"):
+        read_members(category="unobtainium")
+    with pytest.raises(InputError, match="at least 2"):
+        read_members(category="leather")
