@@ -75,3 +75,46 @@ def test_normal_recovery_needs_both_sweeps_and_caps(bumpy):
         sample_caps(cap, default_chart(), samples, progress=False)
     with pytest.raises(InputError, match="light_motion 'z'"):
         select_passes(samples, "z")
+
+
+def test_cli_reconstruct_with_normals(bumpy, tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from pocketrefl.cli import main
+
+    cap, _ = bumpy
+    run = CliRunner().invoke(
+        main,
+        [
+            "normals",
+            "reconstruct",
+            str(cap),
+            "-o",
+            str(tmp_path / "o"),
+            "--resolution",
+            "8",
+            "--no-progress",
+        ],
+    )
+    assert run.exit_code == 0, run.output
+    assert load(tmp_path / "o").normal.shape == (8, 8, 3)
+    doc = json.loads((cap / "capture.json").read_text())
+    doc["passes"] = doc["passes"][:1]
+    (tmp_path / "y.json").write_text(json.dumps(doc))
+    (tmp_path / "frames").symlink_to(cap / "frames")
+    (tmp_path / "chart.json").symlink_to(cap / "chart.json")
+    run = CliRunner().invoke(
+        main,
+        [
+            "normals",
+            "reconstruct",
+            str(tmp_path / "y.json"),
+            "-o",
+            str(tmp_path / "p"),
+            "--no-progress",
+        ],
+    )
+    assert run.exit_code == 2 and "along y and one along x" in run.output
+    assert not (tmp_path / "p").exists()
