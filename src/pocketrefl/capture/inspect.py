@@ -8,13 +8,15 @@
 * ``sequences.png``: over the frames, the Lambertian tile's linear level and its clipped
   fraction (exposure, saturation), a few specular tiles' calibrated sequences (Eq. 5: tile over
   Lambertian tile, ambient removed) and the fraction of clipped pixels of every tile;
-* ``report.json``: frames, light-off frame, passes, markers, per-tile clipping, the warnings;
+* ``report.json``: frames, light-off frame, passes, markers, per-tile clipping, the camera
+  response estimated from the tiles (:mod:`.response_estimate`), the warnings;
 * ``capture.json``: the capture as completed (corners, light-off frame, passes found).
 
 Warnings flag captures that will reconstruct badly: too few frames; the Lambertian tile or
 most of the chart clipped; the camera moved (the markers shift between frames); the light
 never reaches the mirror direction of parts of the target or of the chart's tiles (their
-highlight peaks at the first or last frames of a pass: the sweep stopped short).
+highlight peaks at the first or last frames of a pass: the sweep stopped short); a camera
+response that the tiles contradict.
 When the markers cannot be found, the preview and a report naming the markers found are
 written all the same, then the error is raised.
 """
@@ -54,6 +56,7 @@ class InspectReport:
     warnings: list[str] = field(default_factory=list)
     markers: dict[str, Any] = field(default_factory=dict)
     tiles: dict[str, Any] = field(default_factory=dict)
+    response: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -64,6 +67,7 @@ class InspectReport:
             "warnings": self.warnings,
             "markers": self.markers,
             "tiles": self.tiles,
+            "camera_response_estimate": self.response,
         }
 
 
@@ -265,6 +269,29 @@ def _warnings(scan: Any, cap: Any, n: int, fit: MarkerFit | None) -> tuple[list[
     return warn, tiles
 
 
+def _response_check(scan: Any, chart: Any, cap: Any, warn: list[str]) -> dict[str, Any]:
+    """The response estimated from the tiles; a warning when it contradicts the declared one."""
+    from .response_estimate import estimate_response
+
+    lit = np.array([f for f in range(scan.n_frames) if f != cap.light_off_frame])
+    try:
+        est = estimate_response(scan, chart, frames=lit)
+    except InputError as e:
+        return {"error": e.problem}
+    r = cap.camera_response
+    if r.type == "gamma" and abs(est.gamma / r.gamma - 1) > 0.1:
+        warn.append(
+            f"the frames fit a gamma of {est.gamma:.2f}, the capture declares {r.gamma:g} "
+            "(camera_response): check the camera's response"
+        )
+    elif r.type == "srgb" and est.rms_srgb > 1.5 * est.rms_gamma:
+        warn.append(
+            f"the frames fit a pure gamma of {est.gamma:.2f} better than sRGB: consider "
+            f'"camera_response": {{"type": "gamma", "gamma": {est.gamma:.2f}}}'
+        )
+    return est.to_dict()
+
+
 def _plot(path: Path, scan: Any, cap: Any) -> None:
     import matplotlib
 
@@ -393,8 +420,16 @@ def inspect_capture(
             "no light pass found (no run of lit frames)", file=cap.path, field="passes"
         )
     warn, tiles = _warnings(scan, cap, n, fit)
+    response = _response_check(scan, chart, cap, warn)
     report = InspectReport(
-        out, n, cap.light_off_frame, [q.to_dict() for q in cap.passes], warn, markers, tiles
+        out,
+        n,
+        cap.light_off_frame,
+        [q.to_dict() for q in cap.passes],
+        warn,
+        markers,
+        tiles,
+        response,
     )
     best = int(
         np.nanargmax(np.where(scan.tiles_clipped[scan.lambertian] > 0.02, -np.inf, scan.level()))

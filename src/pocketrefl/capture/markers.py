@@ -43,6 +43,7 @@ __all__ = [
     "Detections",
     "MarkerFit",
     "marker_layout",
+    "aruco_dictionary",
     "detect_in_image",
     "detect_markers",
     "refine_corners",
@@ -116,7 +117,7 @@ def _parse(entries: Any, surface: str, where: str, file: Any) -> list[MarkerSpec
         mid = m["id"]
         if isinstance(mid, bool) or not isinstance(mid, (int, np.integer)) or mid < 0:
             raise InputError("a marker id is a non-negative integer", file=file, field=f, value=mid)
-        _dictionary(str(m["dictionary"]), file=file, field=f"{f}.dictionary")
+        aruco_dictionary(str(m["dictionary"]), file=file, field=f"{f}.dictionary")
         out.append(MarkerSpec(int(mid), str(m["dictionary"]), surface, c))
     return out
 
@@ -157,7 +158,8 @@ def marker_layout(chart: Any) -> MarkerLayout:
     return MarkerLayout(found, window)
 
 
-def _dictionary(name: str, *, file: Any = None, field: str | None = None) -> Any:
+def aruco_dictionary(name: str, *, file: Any = None, field: str | None = None) -> Any:
+    """The OpenCV predefined ArUco dictionary called ``name`` (``"DICT_4X4_50"`` …)."""
     code = getattr(cv2.aruco, name, None) if name.startswith("DICT_") else None
     if not isinstance(code, int):
         raise InputError(
@@ -173,7 +175,7 @@ def _dictionary(name: str, *, file: Any = None, field: str | None = None) -> Any
 def _detector(name: str) -> Any:
     p = cv2.aruco.DetectorParameters()
     p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-    return cv2.aruco.ArucoDetector(_dictionary(name), p)
+    return cv2.aruco.ArucoDetector(aruco_dictionary(name), p)
 
 
 def _grey(img: NDArray[Any]) -> NDArray[np.uint8]:

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._shared.errors import InputError
+from ..capture.markers import aruco_dictionary
 
 __all__ = [
     "MarkerLayer",
@@ -53,7 +54,7 @@ def marker_cells(dictionary: str, marker_id: int) -> NDArray[np.bool_]:
     marker_id
         The marker's id in that dictionary.
     """
-    d = aruco_dictionary(dictionary)
+    d = aruco_dictionary(dictionary, field="markers[].dictionary")
     n = int(d.markerSize)
     if not (isinstance(marker_id, (int, np.integer)) and 0 <= marker_id < len(d.bytesList)):
         raise InputError(
@@ -63,20 +64,6 @@ def marker_cells(dictionary: str, marker_id: int) -> NDArray[np.bool_]:
         )
     img = cv2.aruco.generateImageMarker(d, int(marker_id), n + 2, borderBits=1)
     return img > 127
-
-
-def aruco_dictionary(name: str) -> Any:
-    """The OpenCV predefined ArUco dictionary called ``name`` (``"DICT_4X4_50"`` …)."""
-    code = getattr(cv2.aruco, str(name), None) if str(name).startswith("DICT_") else None
-    if not isinstance(code, int):
-        valid = sorted(k for k in dir(cv2.aruco) if k.startswith("DICT_"))
-        raise InputError(
-            "unknown ArUco dictionary",
-            field="markers[].dictionary",
-            value=name,
-            hint=f"Use an OpenCV predefined dictionary name, e.g. {', '.join(valid[:4])}",
-        )
-    return cv2.aruco.getPredefinedDictionary(code)
 
 
 @dataclass
