@@ -36,12 +36,12 @@ from pocketrefl.simulate.bumpy import simulate_bumpy_capture
 from pocketrefl.svbrdf import load
 
 CASES = [
-    ("embossing", "diffuse"),
-    ("weave", "diffuse"),
     ("hammered", "metallic"),
+    ("weave", "diffuse"),
+    ("embossing", "diffuse"),
     ("weave", "metallic"),
 ]
-QUICK_CASES = [("weave", "diffuse"), ("hammered", "metallic")]
+QUICK_CASES = [("hammered", "metallic"), ("weave", "diffuse")]
 
 
 def angular_errors(n, truth, border: int = 2):
@@ -138,6 +138,16 @@ def run_case(kind, material, args, work: Path) -> dict:
     return out
 
 
+def stage_time(cap: Path, resolution: int) -> dict[str, float]:
+    """Seconds of the normal-recovery stages of ``reconstruct(normals=True)`` at ``resolution``."""
+    st = reconstruct(cap, None, resolution=resolution, normals=True, progress=False)
+    return {
+        k: v
+        for k, v in st.timings.as_dict()["stages_s"].items()
+        if k in ("caps", "normals", "normalize")
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="2 targets, 480 x 270, 150 + 150 frames")
@@ -169,19 +179,14 @@ def main() -> None:
             f"{100 * b1['median']:.1f} % / without {100 * b0['median']:.1f} %",
             flush=True,
         )
-    # the stage at 256 x 256 on the metallic target (every texel refined)
-    cap = args.work / "hammered-metallic"
-    st = reconstruct(cap, None, resolution=args.stage_resolution, normals=True, progress=False)
-    stage = {
-        k: v
-        for k, v in st.timings.as_dict()["stages_s"].items()
-        if k in ("caps", "normals", "normalize")
-    }
-    stage_s = float(sum(stage.values()))
-    print(
-        f"normal-recovery stage at {args.stage_resolution}^2: {stage_s:.1f} s {stage} "
-        f"(paper: ~4 h for its bumpy example)"
-    )
+        if (kind, material) == ("hammered", "metallic"):  # every texel refined: the slowest
+            stage = stage_time(args.work / "hammered-metallic", args.stage_resolution)
+            stage_s = float(sum(stage.values()))
+            print(
+                f"normal-recovery stage at {args.stage_resolution}^2: {stage_s:.1f} s {stage} "
+                "(paper: ~4 h for its bumpy example)",
+                flush=True,
+            )
     ne_all = np.array(
         [[r["normal_error_deg"]["median"], r["normal_error_deg"]["p95"]] for r in results]
     )
