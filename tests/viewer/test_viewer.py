@@ -141,3 +141,94 @@ def test_pack_pads_lobes_to_layers():
     idx = np.frombuffer(blob, np.float32, int(np.prod(a["shape"])), a["offset"]).reshape(a["shape"])
     np.testing.assert_array_equal(idx[1, :, :, 0], sv.lobe_index[..., 4])
     np.testing.assert_array_equal(idx[1, :, :, 1:], 0)
+
+
+def _srgb8(x):
+    x = np.clip(x, 0, 1)
+    return np.round(255 * np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055))
+
+
+def _to_frame(n, v):
+    """Rows of v in the frame whose z is the unit normal n (pocketrefl.svbrdf._kernels)."""
+    out = np.empty_like(v)
+    for i in range(len(v)):
+        from pocketrefl.svbrdf._kernels import _to_frame as tf
+
+        tf(n[i, 0], n[i, 1], n[i, 2], v[i, 0], v[i, 1], v[i, 2], out[i])
+    return out
+
+
+def _viewer_model(sv, size, light, intensity, camera=(0.0, 0.0, 400.0)):
+    """The page's documented model in numpy: nearest texel, the half-float lobe tables read
+    with bilinear filtering at (θ_d, √(θ_h / 90°)), Eq. 3, ρ (n·wi) I / r², sRGB, 8 bits."""
+    ry, rx = sv.resolution
+    W, H = sv.size_mm
+    u = (np.arange(size) + 0.5) / size
+    U, V = np.meshgrid(u, u)
+    U, V = U.ravel(), V.ravel()
+    tx = np.minimum((U * rx).astype(int), rx - 1)
+    ty = np.minimum((V * ry).astype(int), ry - 1)
+    p = np.stack([(U - 0.5) * W, (V - 0.5) * H, np.zeros_like(U)], 1)
+    n = sv.normal[ty, tx].astype(float)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    wo = np.asarray(camera) - p
+    wo /= np.linalg.norm(wo, axis=1, keepdims=True)
+    d = np.asarray(light) - p
+    r2 = np.sum(d * d, 1)
+    wi = d / np.sqrt(r2)[:, None]
+    li, lo = _to_frame(n, wi), _to_frame(n, wo)
+    h = li + lo
+    h /= np.linalg.norm(h, axis=1, keepdims=True)
+    th = np.arccos(np.clip(h[:, 2], -1, 1))
+    td = np.arccos(np.clip(np.sum(li * h, 1), -1, 1))
+    tab = lobe_tables(sv).astype(np.float16).astype(float)
+    m = tab.shape[1]
+    fx = td / (np.pi / 2) * m - 0.5  # θ_d along the texture's width
+    fy = np.sqrt(th / (np.pi / 2)) * m - 0.5
+    x0, y0 = np.floor(fx).astype(int), np.floor(fy).astype(int)
+    ax, ay = fx - x0, fy - y0
+    lobe = np.zeros(len(U))
+    for q in range(sv.lobe_index.shape[2]):
+        j = sv.lobe_index[ty, tx, q]
+        w = sv.lobe_weight[ty, tx, q]
+        val = 0.0
+        for dy in (0, 1):
+            for dx in (0, 1):
+                xx = np.clip(x0 + dx, 0, m - 1)
+                yy = np.clip(y0 + dy, 0, m - 1)
+                b = (ax if dx else 1 - ax) * (ay if dy else 1 - ay)
+                val = val + b * tab[j, yy, xx]
+        lobe += w * val
+    rho = sv.diffuse[ty, tx] / np.pi + sv.specular[ty, tx] * lobe[:, None]
+    ok = (wi[:, 2] > 0) & (li[:, 2] > 0) & (lo[:, 2] > 0)
+    rad = np.where(ok[:, None], rho * (li[:, 2] * intensity / r2)[:, None], 0.0)
+    return _srgb8(rad).reshape(size, size, 3)
+
+
+def test_shader_matches_the_numpy_model(chromium_context):
+    """The fragment shader's Eq. 3 = the same model in numpy, to 8-bit rounding (a random
+    SVBRDF with a normal map, lobes from all over the chart)."""
+    import threading
+
+    from pocketrefl.viewer import serve
+
+    sv = random_svbrdf(ry=8, rx=8, k=3, normal=True, seed=4)
+    sv.specular *= 0.3
+    server = serve(sv, port=0)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    pg = chromium_context.new_page()
+    try:
+        size = 64
+        pg.goto(f"{server.url}?size={size}")
+        pg.evaluate("window.viewer.ready")
+        pg.evaluate("window.viewer.setLight(30, -20, 250)")
+        png = pg.locator("#view").screenshot()
+    finally:
+        pg.close()
+        server.shutdown()
+        server.server_close()
+    got = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[..., ::-1].astype(float)
+    want = _viewer_model(sv, size, (30.0, -20.0, 250.0), 9e4)
+    diff = np.abs(got - want)
+    assert want.max() > 100 and want.std() > 10
+    assert np.mean(diff <= 1) > 0.99 and diff.max() <= 3
