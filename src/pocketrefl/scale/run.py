@@ -35,7 +35,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -50,22 +50,9 @@ from .store import TileStore
 
 __all__ = ["TileParams", "solve_tiled", "work_folder", "run_tile"]
 
-#: SolveResult fields, as stored per tile, with their trailing shapes' lengths.
-_FIELDS = (
-    "u0",
-    "neighbourhood",
-    "members",
-    "weights",
-    "diffuse",
-    "specular",
-    "lobe_weights",
-    "diffuse_colour",
-    "specular_colour",
-    "residual_rms",
-    "residual_relative",
-    "n_dropped",
-)
-#: Chart-side results, the same for every tile (checked on assembly).
+#: SolveResult fields, stored per tile.
+_FIELDS = tuple(f.name for f in fields(SolveResult))
+#: Chart-side results, the same for every tile (taken from the first tile).
 _CHART = ("neighbourhoods", "a", "B", "B_sat")
 
 #: numba's parallel kernels must not be entered from two threads of one process at once (the

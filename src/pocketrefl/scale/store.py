@@ -123,7 +123,9 @@ class TileStore:
         sat = np.zeros((n, t_all), dtype=np.bool_)
         a = 0
         for nb, c0 in zip(lengths.tolist(), np.cumsum(lengths) - lengths, strict=True):
-            c = cols[c0 : c0 + nb]
+            c: slice | NDArray[np.int64] = cols[c0 : c0 + nb]
+            if nb and (np.diff(c) == 1).all():  # a run of consecutive columns: a slice
+                c = slice(int(c[0]), int(c[0]) + nb)
             target[:, c] = vals[a * n * 3 : (a + nb) * n * 3].reshape(n, nb, 3)
             sat[:, c] = flags[a * n : (a + nb) * n].reshape(n, nb).view(np.bool_)
             a += nb
