@@ -64,3 +64,28 @@ def test_gather_tile_is_numpy_fancy_indexing():
     gather_tile(rect, sat, pix, vals, flags)
     np.testing.assert_array_equal(vals, rect[:, pix].transpose(1, 0, 2))
     np.testing.assert_array_equal(flags.view(bool), sat[:, pix].T)
+
+
+def test_store_reads_back_columns_in_any_block_order(tmp_path):
+    """Blocks whose columns are not one run (a frame in two passes) and a dropped column."""
+    rng = np.random.default_rng(6)
+    res, T = (10, 17), 7
+    P = res[0] * res[1]
+    full = rng.random((P, T, 3), dtype=np.float32)
+    full_sat = rng.random((P, T)) < 0.3
+    store = TileStore(tmp_path, 8)
+    store.start(res, T)
+    for cols in ([0, 4], [1, 5], [2, 3], [6]):
+        c = np.array(cols)
+        store.write(full[:, c].transpose(1, 0, 2), full_sat[:, c].T, c)
+    keep = np.ones(T, bool)
+    keep[3] = False
+    store.finish(keep)
+    off = rng.random((P, 3), dtype=np.float32)
+    store.seal(off)
+    for t in store.tiles:
+        pix = t.window_pixels(res[1])
+        target, sat, o = store.load(t.index)
+        np.testing.assert_array_equal(target, full[pix][:, keep])
+        np.testing.assert_array_equal(sat, full_sat[pix][:, keep])
+        np.testing.assert_array_equal(o, off[pix])
