@@ -213,3 +213,19 @@ def test_bad_selections_are_input_errors():
         read_members(category="unobtainium")
     with pytest.raises(InputError, match="at least 2"):
         read_members(category="leather")
+
+
+def test_the_tool_rebuilds_the_shipped_default_chart(tmp_path, monkeypatch):
+    # tools/make_default_chart.py is a thin caller of design_chart: it must rewrite the
+    # committed file byte for byte (same 23 references, same layout and markers)
+    import runpy
+    import sys
+    from pathlib import Path
+
+    from pocketrefl.chart.default import default_chart_path
+
+    tool = Path(__file__).resolve().parents[2] / "tools" / "make_default_chart.py"
+    out = tmp_path / "default_chart.json"
+    monkeypatch.setattr(sys, "argv", [str(tool), "--out", str(out)])
+    runpy.run_path(str(tool), run_name="__main__")
+    assert out.read_bytes() == default_chart_path().read_bytes()

@@ -519,6 +519,7 @@ def design_chart(
         "design": {**settings, **summary},
     }
     order = {m: r for r, m in enumerate(picks)}
+    candidates = set(eligible.tolist())
     report = {
         "format": "pocketrefl-chart-design/1",
         **settings,
@@ -530,7 +531,7 @@ def design_chart(
                 "name": m.name,
                 "category": m.category,
                 "error": float(errors[i]),
-                "eligible": bool(i in set(eligible.tolist())),
+                "eligible": i in candidates,
                 "pick": order.get(i),
                 "phase": run.phases[order[i]] if i in order else None,
                 "s": float(s[i]),

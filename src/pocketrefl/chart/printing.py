@@ -227,6 +227,7 @@ def write_pdf(sheet: Sheet, path: str | os.PathLike[str]) -> None:
                 edgecolor=stroke,
                 linewidth=width * PT_PER_MM,
                 joinstyle="miter",
+                snap=False,
             )
         )
     for p in sheet.dashed:
@@ -244,7 +245,9 @@ def write_pdf(sheet: Sheet, path: str | os.PathLike[str]) -> None:
         verts = np.concatenate([np.vstack([q, q[:1]]) for q in quads])
         codes = np.tile([MPath.MOVETO, *[MPath.LINETO] * 3, MPath.CLOSEPOLY], len(quads))
         ax.add_patch(
-            PathPatch(MPath(verts, codes), facecolor="black", edgecolor="none", linewidth=0)
+            PathPatch(
+                MPath(verts, codes), facecolor="black", edgecolor="none", linewidth=0, snap=False
+            )
         )
     for x, y, size, s, anchor in sheet.texts:
         ha = {"start": "left", "middle": "center", "end": "right"}[anchor]

@@ -31,11 +31,12 @@ def plot_design(report: dict[str, Any], path: str | os.PathLike[str]) -> None:
     colour = np.where(picked, "#d62728", np.where(eligible, "#1f77b4", "#aaaaaa"))
     a.bar(x, 100 * err, color=colour, width=0.85)
     a.axhline(100 * report["threshold"], color="k", lw=0.8, ls="--")
+    a.plot(x[picked], np.zeros(int(picked.sum())), "^", color="#d62728", ms=3, clip_on=False)
     a.set_xticks(x, [m["name"] for m in mats], rotation=90, fontsize=5)
     a.set_ylabel("local-linear reconstruction error (%)")
     a.set_title(
         f"{report['representatives']} representatives of {report['database_size']} materials "
-        f"(red; grey: not eligible), threshold {100 * report['threshold']:g} %",
+        f"(red triangles: error 0; grey: not eligible), threshold {100 * report['threshold']:g} %",
         fontsize=9,
     )
     rows = [(t, c) for t, c in counts_table(report) if c is not None]
