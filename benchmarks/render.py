@@ -1,6 +1,12 @@
-"""Render time of a 1024 x 1024 image per light type (warm JIT first).
+"""Render time of a 1024 x 1024 image per light type (warm JIT first), and the viewer's frame time.
 
     python benchmarks/render.py [SVBRDF_FOLDER] [--size 1024] [--surface plane]
+    python benchmarks/render.py [SVBRDF_FOLDER] --viewer [--frames 30]
+
+``--viewer`` serves the SVBRDF, opens the page in headless Chromium (/usr/bin/chromium, software
+GL: SwiftShader, no GPU) with a ``size`` × ``size`` canvas and reports the mean time per frame of
+a requestAnimationFrame loop (performance.now(); each frame finished by a one-pixel readPixels)
+under the point light and under the 16 sky lights.
 
 Without a folder: a synthetic 128 x 128 SVBRDF over the shipped chart, k = 8 lobes per texel
 with random weights, a normal map (the worst case: eight lobes everywhere). Times are the best
@@ -41,6 +47,52 @@ def synthetic(res: int = 128, k: int = 8, seed: int = 0) -> SVBRDF:
     )
 
 
+def viewer_frame_time(sv: SVBRDF, size: int, frames: int) -> dict[str, float]:
+    """Mean ms per frame of the viewer page in headless Chromium, per light mode."""
+    import tempfile
+    import threading
+
+    from playwright.sync_api import sync_playwright
+
+    from pocketrefl.viewer import serve
+
+    args = [
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--use-angle=swiftshader",
+        "--enable-unsafe-swiftshader",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--no-first-run",
+    ]
+    server = serve(sv, port=0)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    out = {}
+    try:
+        with sync_playwright() as p, tempfile.TemporaryDirectory() as user_dir:
+            ctx = p.chromium.launch_persistent_context(
+                user_dir,
+                executable_path="/usr/bin/chromium",
+                headless=True,
+                args=args,
+                viewport={"width": size + 400, "height": size + 100},
+            )
+            page = ctx.new_page()
+            page.goto(f"{server.url}?size={size}")
+            page.evaluate("window.viewer.ready")
+            for mode, name in ((0, "point light"), (1, "16 sky lights")):
+                page.evaluate(f"window.viewer.state.lightMode = {mode}")
+                page.evaluate("window.viewer.measure(3)")  # warm-up
+                out[name] = page.evaluate(f"window.viewer.measure({frames})")
+            ctx.close()
+    finally:
+        server.shutdown()
+        server.server_close()
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("svbrdf", nargs="?")
@@ -48,8 +100,19 @@ def main() -> None:
     ap.add_argument("--surface", default="plane")
     ap.add_argument("--samples", type=int, default=64)
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--viewer", action="store_true", help="Time the WebGL viewer instead.")
+    ap.add_argument("--frames", type=int, default=30)
     a = ap.parse_args()
     sv = load(a.svbrdf) if a.svbrdf else synthetic()
+    if a.viewer:
+        print(
+            f"viewer, {a.size} x {a.size} canvas, maps {sv.resolution}, "
+            f"k = {sv.lobe_index.shape[2]}, headless Chromium, software GL (SwiftShader)"
+        )
+        print(f"cores: {os.cpu_count()} (shared machine: other jobs may be running)")
+        for name, ms in viewer_frame_time(sv, a.size, a.frames).items():
+            print(f"{name:<22s} {ms:8.1f} ms / frame")
+        return
     lights = {
         "point": PointLight(),
         "tube": TubeLight(),
