@@ -288,6 +288,7 @@ def _inner_fit(th, gram, h, tt, iters):
     trial = np.empty(8)
     free = np.empty(8, np.bool_)
     gk = np.empty(4)
+    gj = np.empty((4, 8))
     _coefficients(th, k, jac)
     f = _objective(k, gram, h, tt)
     lam = 1e-3
@@ -301,6 +302,12 @@ def _inner_fit(th, gram, h, tt, iters):
                 for b in range(4):
                     s += gram[a, b] * k[c, b]
                 gk[a] = s
+            for a in range(4):  # G J_c, (4, 8)
+                for q in range(8):
+                    v = 0.0
+                    for b in range(4):
+                        v += gram[a, b] * jac[c, b, q]
+                    gj[a, q] = v
             for p in range(8):
                 g = 0.0
                 for a in range(4):
@@ -309,11 +316,7 @@ def _inner_fit(th, gram, h, tt, iters):
                 for q in range(p, 8):
                     v = 0.0
                     for a in range(4):
-                        ja = jac[c, a, p]
-                        if ja == 0.0:
-                            continue
-                        for b in range(4):
-                            v += ja * gram[a, b] * jac[c, b, q]
+                        v += jac[c, a, p] * gj[a, q]
                     hess[p, q] += 2.0 * v
         tr = 0.0
         for p in range(8):
@@ -438,6 +441,15 @@ def shape_position(gram_t, hl_t, qll):
     if den <= 0.0:
         return float(j)
     return j + 0.5 * (err[j - 1] - err[j + 1]) / den
+
+
+@pjit
+def shape_positions(gram_t, hl_t, qll):
+    """:func:`shape_position` of every cluster: hl_t (C, n, 4), qll (C,) -> (C,)."""
+    out = np.empty(hl_t.shape[0])
+    for c in prange(hl_t.shape[0]):
+        out[c] = shape_position(gram_t, hl_t[c], qll[c])
+    return out
 
 
 @pjit

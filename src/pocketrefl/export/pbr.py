@@ -53,7 +53,7 @@ ROUGHNESS_RANGE = (0.06, 1.0)
 N_NODES = 256
 WEIGHT_STEP = 1024  # lobe weights are rounded to 1/WEIGHT_STEP to form clusters
 MAX_IOR_F0 = 0.98  # the material's IOR holds the largest dielectric f0 up to this value
-_ITERATIONS = 40
+_ITERATIONS = 20
 _CHUNK = 4096  # clusters per kernel call (bounds the lobe tables' memory)
 
 
@@ -331,10 +331,12 @@ def fit_pbr(
                 continue
             sel = order[lo:hi]
             uc = u[c0 * _CHUNK : (c0 + 1) * _CHUNK]
-            hl_t = np.ascontiguousarray(np.einsum("naj,cj->cna", tab.cross[:, :, 1:], uc))
+            n, j = tab.cross.shape[0], tab.cross.shape[2] - 1
+            lobes = tab.cross[:, :, 1:].reshape(n * 4, j)
+            hl_t = np.ascontiguousarray((uc @ lobes.T).reshape(len(uc), n, 4))
             q0l = uc @ tab.q[0, 1:]
-            qll = np.einsum("cj,jk,ck->c", uc, tab.q[1:, 1:], uc)
-            t0 = np.array([K.shape_position(tab.gram, hl_t[c], qll[c]) for c in range(len(uc))])
+            qll = np.sum((uc @ tab.q[1:, 1:]) * uc, axis=1)
+            t0 = K.shape_positions(tab.gram, hl_t, qll)
             local = cluster[sel] - c0 * _CHUNK
             th, tp, e2 = K.fit_texels(
                 d[sel], s[sel], local, t0, tab.gram, h0_t, hl_t, tab.q[0, 0], q0l, qll,
@@ -370,7 +372,7 @@ def _errors(d, s, u, cluster, theta, tpos, tab) -> NDArray[np.float64]:
     """Squared error (summed over RGB) of given θ at given table positions, texel by texel."""
     tt = np.empty((len(d), 3))
     q0l = u @ tab.q[0, 1:]
-    qll = np.einsum("cj,jk,ck->c", u, tab.q[1:, 1:], u)
+    qll = np.sum((u @ tab.q[1:, 1:]) * u, axis=1)
     tt[:] = d**2 * tab.q[0, 0] + 2 * d * s * q0l[cluster, None] + s**2 * qll[cluster, None]
     return K.texel_errors(
         np.ascontiguousarray(theta), tpos, d, s, cluster, tab.gram,
