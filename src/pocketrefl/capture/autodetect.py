@@ -332,7 +332,7 @@ def _apply_markers(capture: Capture, chart: Any, src: Any, out: Any, progress: b
             hint="Give the four image corners (0, 0), (W, 0), (W, H), (0, H) in pixels, or use a "
             "chart file with markers (docs/formats.md)",
         )
-    det = detect_markers(src, layout, progress=progress)
+    det = detect_markers(src, layout, response=capture.camera_response, progress=progress)
     fit = fit_markers(det, layout, chart.size_mm, capture.target_size_mm)
     need_c = capture.chart_corners_px is None
     need_t = capture.target_corners_px is None

@@ -377,7 +377,8 @@ def inspect_capture(
     layout = marker_layout(chart)
     fit = None
     if layout.markers:
-        fit = fit_markers(detect_markers(src, layout), layout, chart.size_mm, cap.target_size_mm)
+        det = detect_markers(src, layout, response=cap.camera_response)
+        fit = fit_markers(det, layout, chart.size_mm, cap.target_size_mm)
     if cap.chart_corners_px is None and fit is not None:
         cap.chart_corners_px = fit.chart_corners_px
     if cap.target_corners_px is None and fit is not None:

@@ -187,6 +187,12 @@ def _grey(img: NDArray[Any]) -> NDArray[np.uint8]:
     return np.clip(g * (255.0 / top), 0, 255).astype(np.uint8)
 
 
+def _linear_grey(img: NDArray[Any], lut: NDArray[np.float32]) -> NDArray[np.float32]:
+    """Mean linear value of the three channels, scaled to 0 … 255."""
+    lin = lut[img, np.arange(3)]
+    return np.ascontiguousarray(lin.mean(axis=2) * 255.0, dtype=np.float32)
+
+
 def detect_in_image(
     img: NDArray[Any],
     dictionaries: Iterable[str],
@@ -194,6 +200,7 @@ def detect_in_image(
     scale: int | None = None,
     wanted: Iterable[int] | None = None,
     views: tuple[bool, ...] = (False, True),
+    lut: NDArray[np.float32] | None = None,
 ) -> dict[int, tuple[NDArray[np.float64], bool]]:
     """Markers found in one RGB frame: ``{id: ((4, 2) corners px, mirrored)}``.
 
@@ -203,10 +210,11 @@ def detect_in_image(
     enough for a longer side of ``MIN_DETECT_PX``). The frame is searched in each of ``views``
     (False: as it is, True: mirrored), at ``scale`` and then at the next larger factor (small
     markers come and go with it); with ``wanted`` ids the search stops as soon as all of them
-    are found.
+    are found. ``lut`` (``(max_code + 1, 3)``, the camera response) linearizes the frame for
+    the corner refinement: an edge is halfway between black and white in *linear* light.
     """
     g = _grey(img)
-    gf = g.astype(np.float32)
+    gf = g.astype(np.float32) if lut is None else _linear_grey(img, lut)
     h, w = g.shape
     s0 = max(1, math.ceil(MIN_DETECT_PX / max(h, w))) if scale is None else int(scale)
     want = None if wanted is None else set(wanted)
@@ -260,7 +268,9 @@ def _edge_points(
     found = []
     for k in range(n):
         p = prof[k].astype(np.float64)
-        lo, hi = p[: len(p) // 3].mean(), p[-(len(p) // 3) :].mean()
+        # plateaus: the black border inside, the white quiet zone outside (one cell wide:
+        # beyond it the card or the table may be dark again, so no plain mean of the side)
+        lo, hi = np.sort(p[: len(p) // 2])[:3].mean(), np.sort(p[len(p) // 2 :])[-3:].mean()
         if hi - lo < 8.0:  # too little contrast to place the edge
             continue
         mid = 0.5 * (lo + hi)
@@ -330,7 +340,12 @@ class Detections:
 
 
 def detect_markers(
-    src: Any, layout: MarkerLayout, *, n_frames: int = DETECT_FRAMES, progress: bool = False
+    src: Any,
+    layout: MarkerLayout,
+    *,
+    n_frames: int = DETECT_FRAMES,
+    response: Any = "srgb",
+    progress: bool = False,
 ) -> Detections:
     """Detect the layout's markers in ``n_frames`` frames spread evenly over ``src``.
 
@@ -342,19 +357,27 @@ def detect_markers(
         The chart's marker layout (:func:`marker_layout`).
     n_frames
         Frames examined (all of them if the capture is shorter).
+    response
+        The camera response (a name or a capture's ``camera_response``) that linearizes the
+        frames for the corner refinement.
     """
+    from .response import linearize_lut
+
+    lut = linearize_lut(response, src.max_code)
     n = len(src)
     idx = sorted({int(round(v)) for v in np.linspace(0, n - 1, min(n_frames, n))})
     dicts = layout.dictionaries
     wanted = set(layout.ids)
     found: dict[int, dict[int, tuple[NDArray[np.float64], bool]]] = {}
     # the first frame tells whether the view is mirrored; the others search that way only
-    first = detect_in_image(src.read(idx[0]), dicts, wanted=wanted)
+    first = detect_in_image(src.read(idx[0]), dicts, wanted=wanted, lut=lut)
     votes = [v[1] for k, v in first.items() if k in wanted]
     views = (sum(votes) > len(votes) / 2,) if votes else (False, True)
 
     def detect(i: int, img: NDArray[Any]) -> dict[int, tuple[NDArray[np.float64], bool]]:
-        return first if i == idx[0] else detect_in_image(img, dicts, wanted=wanted, views=views)
+        if i == idx[0]:
+            return first
+        return detect_in_image(img, dicts, wanted=wanted, views=views, lut=lut)
 
     for i, det in src.map(detect, idx):
         found[i] = {k: v for k, v in det.items() if k in wanted}
