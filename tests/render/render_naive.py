@@ -7,11 +7,12 @@ normal (the renderer's documented rule), lights integrated by brute force.
 
 from __future__ import annotations
 
+import contextlib
 import math
 
+import numba
 import numpy as np
-
-from pocketrefl.brdf.split import split
+from tiny_svbrdf import shipped_split
 
 
 def rotate_to_frame(n, v):
@@ -28,21 +29,12 @@ def rotate_to_frame(n, v):
     return v * c + np.cross(k, v) * s + np.outer(v @ k, k) * (1 - c)
 
 
-_SPLITS: dict[str, object] = {}
-
-
-def _split(tile):
-    if tile.name not in _SPLITS:
-        _SPLITS[tile.name] = split(tile.brdf)
-    return _SPLITS[tile.name]
-
-
 class Reference:
     """ρ(uv, wi, wo) · (n_s · wi) of the renderer's blending rule, in Python."""
 
     def __init__(self, sv):
         self.sv = sv
-        self.lobes = [_split(t) for t in sv.chart.specular]
+        self.lobes = [shipped_split(t) for t in sv.chart.specular]
 
     def texels(self, u, v):
         ry, rx = self.sv.resolution
@@ -82,8 +74,25 @@ class Reference:
         return np.where(ok[:, None], rho * li[:, 2:3], 0.0)
 
 
+@contextlib.contextmanager
+def _one_thread():
+    """The reference calls the BRDF models' parallel kernels on a few rows at a time: on one
+    thread, a call costs microseconds instead of a thread-pool wake-up."""
+    n = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(n)
+
+
 def render_naive(sv, surface, camera, light_fn):
     """Per pixel: ``light_fn(ref, u, v, point, frame, wo_local) -> RGB``; 0 where missed."""
+    with _one_thread():
+        return _render_naive(sv, surface, camera, light_fn)
+
+
+def _render_naive(sv, surface, camera, light_fn):
     ref = Reference(sv)
     d = camera.rays()
     t = surface.intersect(camera.eye, d)

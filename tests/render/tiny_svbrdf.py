@@ -4,23 +4,32 @@ from __future__ import annotations
 
 import numpy as np
 
+from pocketrefl.brdf.split import split
 from pocketrefl.chart import load_chart
 from pocketrefl.svbrdf import SVBRDF
-from pocketrefl.svbrdf.svbrdf import lobe_norms
 
 _CACHE: dict[str, object] = {}
 
 
 def shipped_chart():
-    """The shipped chart, its packed lobes and lobe norms, computed once per test session."""
+    """The shipped chart, its packed lobes, splits and lobe norms (as ``svbrdf.lobe_norms``),
+    computed once per test session."""
     if not _CACHE:
         chart = load_chart()
+        splits = {t.name: split(t.brdf) for t in chart.specular}
         _CACHE.update(
             chart=chart,
             packed=np.stack([t.brdf.pack() for t in chart.specular]),
-            norms=lobe_norms(chart),
+            splits=splits,
+            norms=np.array([float(np.sum(splits[t.name].s)) for t in chart.specular]),
         )
     return _CACHE["chart"]
+
+
+def shipped_split(tile):
+    """``brdf.split`` of a tile of the shipped chart (cached)."""
+    shipped_chart()
+    return _CACHE["splits"][tile.name]
 
 
 def shipped_packed():

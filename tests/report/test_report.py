@@ -145,7 +145,8 @@ def test_cli_report(folder, tmp_path):
 
     path, _ = folder
     out = tmp_path / "r.html"
-    res = CliRunner().invoke(main, ["report", str(path), "-o", str(out)])
+    args = ["report", str(path), "-o", str(out), "--capture", str(tmp_path / "no-capture")]
+    res = CliRunner().invoke(main, args)
     assert res.exit_code == 0, res.output
     _check(out.read_text())
     res = CliRunner().invoke(main, ["report", str(tmp_path / "none"), "-o", str(out)])

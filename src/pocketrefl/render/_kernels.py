@@ -115,6 +115,22 @@ def _local(F, q, x, y, z, out):
         out[r] = F[q, r, 0] * x + F[q, r, 1] * y + F[q, r, 2] * z
 
 
+@njit
+def pixel_texels(q, uv, F, wo, tex_d, tex_s, lidx, lw, norm_inv, tex_n, has_normal):
+    """Pixel q's blended texel data (:func:`gather`) and its view direction in the local frame:
+    returns (lobe count, lobe ids, RGB coefficients, [d, shading normal], wo local)."""
+    kmax = 4 * lidx.shape[2]
+    jbuf = np.empty(kmax, np.int64)
+    cbuf = np.empty((kmax, 3))
+    dn = np.empty(6)
+    wv = np.empty(3)
+    count = gather(
+        uv[q, 0], uv[q, 1], tex_d, tex_s, lidx, lw, norm_inv, tex_n, has_normal, jbuf, cbuf, dn
+    )
+    _local(F, q, wo[q, 0], wo[q, 1], wo[q, 2], wv)
+    return count, jbuf, cbuf, dn, wv
+
+
 @pjit
 def shade_point(
     uv, pts, F, wo, tex_d, tex_s, lidx, lw, norm_inv, tex_n, has_normal, P, light, intensity
@@ -122,19 +138,14 @@ def shade_point(
     """Radiance under an isotropic point light: ``ρ(wi, wo) (n_s·wi) I / r²`` → (M, 3)."""
     m = uv.shape[0]
     res = np.zeros((m, 3))
-    kmax = 4 * lidx.shape[2]
     for q in prange(m):
-        jbuf = np.empty(kmax, np.int64)
-        cbuf = np.empty((kmax, 3))
-        dn = np.empty(6)
         wl = np.empty(3)
-        wv = np.empty(3)
         li = np.empty(3)
         lo = np.empty(3)
         tmp = np.empty(3)
         spec = np.empty(3)
-        count = gather(
-            uv[q, 0], uv[q, 1], tex_d, tex_s, lidx, lw, norm_inv, tex_n, has_normal, jbuf, cbuf, dn
+        count, jbuf, cbuf, dn, wv = pixel_texels(
+            q, uv, F, wo, tex_d, tex_s, lidx, lw, norm_inv, tex_n, has_normal
         )
         dx = light[0] - pts[q, 0]
         dy = light[1] - pts[q, 1]
@@ -142,7 +153,6 @@ def shade_point(
         r2 = dx * dx + dy * dy + dz * dz
         r = math.sqrt(r2)
         _local(F, q, dx / r, dy / r, dz / r, wl)
-        _local(F, q, wo[q, 0], wo[q, 1], wo[q, 2], wv)
         if wl[2] <= 0.0 or wv[2] <= 0.0:
             continue
         _to_frame(dn[3], dn[4], dn[5], wl[0], wl[1], wl[2], li)
@@ -183,19 +193,13 @@ def shade_line(
     (``pocketrefl.simulate._kernels.line_lobe``), in each pixel's local frame → (M, 3)."""
     m = uv.shape[0]
     res = np.zeros((m, 3))
-    kmax = 4 * lidx.shape[2]
     for q in prange(m):
-        jbuf = np.empty(kmax, np.int64)
-        cbuf = np.empty((kmax, 3))
-        dn = np.empty(6)
-        wv = np.empty(3)
         lo = np.empty(3)
         p0l = np.empty(3)
         al = np.empty(3)
-        count = gather(
-            uv[q, 0], uv[q, 1], tex_d, tex_s, lidx, lw, norm_inv, tex_n, has_normal, jbuf, cbuf, dn
+        count, jbuf, cbuf, dn, wv = pixel_texels(
+            q, uv, F, wo, tex_d, tex_s, lidx, lw, norm_inv, tex_n, has_normal
         )
-        _local(F, q, wo[q, 0], wo[q, 1], wo[q, 2], wv)
         nx, ny, nz = dn[3], dn[4], dn[5]
         if wv[2] <= 0.0 or nx * wv[0] + ny * wv[1] + nz * wv[2] <= 0.0:
             continue
@@ -341,23 +345,17 @@ def shade_env(
     """
     m = uv.shape[0]
     res = np.zeros((m, 3))
-    kmax = 4 * lidx.shape[2]
     omega_texel = 4.0 * math.pi / (sizes[0, 0] * sizes[0, 1])
     for q in prange(m):
-        jbuf = np.empty(kmax, np.int64)
-        cbuf = np.empty((kmax, 3))
-        dn = np.empty(6)
-        wv = np.empty(3)
         lo = np.empty(3)
         li = np.empty(3)
         wg = np.empty(3)
         tmp = np.empty(3)
         spec = np.empty(3)
         rad = np.empty(3)
-        count = gather(
-            uv[q, 0], uv[q, 1], tex_d, tex_s, lidx, lw, norm_inv, tex_n, has_normal, jbuf, cbuf, dn
+        count, jbuf, cbuf, dn, wv = pixel_texels(
+            q, uv, F, wo, tex_d, tex_s, lidx, lw, norm_inv, tex_n, has_normal
         )
-        _local(F, q, wo[q, 0], wo[q, 1], wo[q, 2], wv)
         nx, ny, nz = dn[3], dn[4], dn[5]
         if wv[2] <= 0.0 or nx * wv[0] + ny * wv[1] + nz * wv[2] <= 0.0:
             continue
