@@ -49,36 +49,16 @@ def synthetic(res: int = 128, k: int = 8, seed: int = 0) -> SVBRDF:
 
 def viewer_frame_time(sv: SVBRDF, size: int, frames: int) -> dict[str, float]:
     """Mean ms per frame of the viewer page in headless Chromium, per light mode."""
-    import tempfile
     import threading
 
-    from playwright.sync_api import sync_playwright
-
     from pocketrefl.viewer import serve
+    from pocketrefl.viewer.browser import headless_context
 
-    args = [
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--use-angle=swiftshader",
-        "--enable-unsafe-swiftshader",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        "--no-first-run",
-    ]
     server = serve(sv, port=0)
     threading.Thread(target=server.serve_forever, daemon=True).start()
     out = {}
     try:
-        with sync_playwright() as p, tempfile.TemporaryDirectory() as user_dir:
-            ctx = p.chromium.launch_persistent_context(
-                user_dir,
-                executable_path="/usr/bin/chromium",
-                headless=True,
-                args=args,
-                viewport={"width": size + 400, "height": size + 100},
-            )
+        with headless_context(viewport={"width": size + 400, "height": size + 100}) as ctx:
             page = ctx.new_page()
             page.goto(f"{server.url}?size={size}")
             page.evaluate("window.viewer.ready")
@@ -86,7 +66,6 @@ def viewer_frame_time(sv: SVBRDF, size: int, frames: int) -> dict[str, float]:
                 page.evaluate(f"window.viewer.state.lightMode = {mode}")
                 page.evaluate("window.viewer.measure(3)")  # warm-up
                 out[name] = page.evaluate(f"window.viewer.measure({frames})")
-            ctx.close()
     finally:
         server.shutdown()
         server.server_close()

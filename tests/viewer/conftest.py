@@ -6,28 +6,13 @@ Locally the tests skip when Chromium or playwright is absent; in CI (``CI=true``
 from __future__ import annotations
 
 import os
-import shutil
 import sys
-import tempfile
 import threading
 from pathlib import Path
 
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "render"))
-
-CHROMIUM = "/usr/bin/chromium"
-ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 
 
 def _missing(what: str):
@@ -39,19 +24,16 @@ def _missing(what: str):
 @pytest.fixture(scope="session")
 def chromium_context():
     """A persistent headless Chromium context with a fresh user data dir."""
-    if not (os.path.exists(CHROMIUM) or shutil.which("chromium")):
+    from pocketrefl.viewer.browser import find_chromium, headless_context
+
+    if find_chromium() is None:
         _missing("chromium")
     try:
-        from playwright.sync_api import sync_playwright
+        import playwright.sync_api  # noqa: F401
     except ImportError:
         _missing("the playwright package")
-    exe = CHROMIUM if os.path.exists(CHROMIUM) else shutil.which("chromium")
-    with sync_playwright() as p, tempfile.TemporaryDirectory() as user_dir:
-        ctx = p.chromium.launch_persistent_context(
-            user_dir, executable_path=exe, headless=True, args=ARGS
-        )
+    with headless_context() as ctx:
         yield ctx
-        ctx.close()
 
 
 @pytest.fixture(scope="session")
