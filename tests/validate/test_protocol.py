@@ -120,3 +120,34 @@ def test_quick_validation_writes_its_json_and_pictures(tmp_path):
     r = CliRunner().invoke(main, ["validate", "--quick", "-o", str(out), "--no-progress"])
     assert r.exit_code == 0, r.output
     assert (out / "captures" / "quick" / "validation-case.json").stat().st_mtime_ns == stamp
+
+
+def test_observed_geometry_matches_a_frame_by_frame_loop(tmp_path):
+    """The vectorized observed directions equal the obvious loop over frames and tube points."""
+    from pocketrefl.validate.groundtruth import observed_directions
+
+    rng = np.random.default_rng(3)
+    gt = tmp_path / "ground_truth"
+    gt.mkdir()
+    eye = [10.0, 400.0, 500.0]
+    frames = [
+        {
+            "frame": i,
+            "on": i > 0,
+            "p0": list(rng.normal(0, 300, 3) + [0, 0, 1000]),
+            "p1": list(rng.normal(0, 300, 3) + [0, 0, 1000]),
+        }
+        for i in range(6)
+    ]
+    (gt / "camera.json").write_text(json.dumps({"eye_mm": eye}))
+    (gt / "light_path.json").write_text(json.dumps({"frames": frames}))
+    (tmp_path / "capture.json").write_text(json.dumps({"target": {"size_mm": [100, 80]}}))
+    wi, wo = observed_directions(tmp_path, (30.0, 50.0), samples=3)
+    p = np.array([30.0 - 50, 50.0 - 40, 0.0])
+    want = []
+    for f in frames[1:]:
+        for u in (1 / 6, 3 / 6, 5 / 6):
+            q = np.array(f["p0"]) + u * (np.array(f["p1"]) - np.array(f["p0"]))
+            want.append((q - p) / np.linalg.norm(q - p))
+    np.testing.assert_allclose(wi, np.array(want), rtol=1e-12)
+    np.testing.assert_allclose(wo, np.tile((eye - p) / np.linalg.norm(eye - p), (15, 1)))

@@ -100,16 +100,21 @@ class Metric:
         self.D = float(np.sum(self.W))
         self.Phi = basis(chart, wi, wo)  # (N, J+1)
         self.Q = self.Phi.T @ (self.Phi * self.W[:, None])
+        self._terms: dict[int, tuple] = {}
 
     def errors(self, brdf, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """Errors of coefficient vectors x (S, 3, J+1) against ``brdf``: (S,)."""
-        rho = brdf.eval(self.wi, self.wo)  # (N, 3)
-        qc = self.Phi.T @ (rho * self.W[:, None])  # (J+1, 3)
-        tc = np.sum(rho**2 * self.W[:, None], axis=0)  # (3,)
+        key = id(brdf)
+        if key not in self._terms:  # the reference's terms, kept for the next estimate
+            rho = brdf.eval(self.wi, self.wo)  # (N, 3)
+            qc = self.Phi.T @ (rho * self.W[:, None])  # (J+1, 3)
+            tc = np.sum(rho**2 * self.W[:, None], axis=0)  # (3,)
+            self._terms[key] = (brdf, qc, tc, max_albedo(brdf))
+        _, qc, tc, a_max = self._terms[key]
         quad = np.einsum("sck,kl,scl->sc", x, self.Q, x)
         lin = np.einsum("sck,kc->sc", x, qc)
         e2 = np.maximum((quad - 2 * lin + tc[None, :]).mean(axis=1) / self.D, 0.0)
-        return np.sqrt(e2) / max_albedo(brdf)
+        return np.sqrt(e2) / a_max
 
 
 def span_errors(chart, brdfs: dict[str, object], *, max_angle_deg: float | None = None):
@@ -200,8 +205,9 @@ class ObservedErrors:
         erode: int = 1,
         seed: int = 0,
     ) -> None:
-        from .groundtruth import observed_directions
+        from .groundtruth import ObservedGeometry
 
+        geometry = ObservedGeometry.load(capture)
         self.gt = gt
         self.resolution = sv.resolution
         idx = gt.at_texels(sv.resolution, erode=erode)
@@ -218,7 +224,7 @@ class ObservedErrors:
             for p in pick:
                 r, c = divmod(int(p), rx)
                 pt = ((c + 0.5) / rx * gt.size_mm[0], (r + 0.5) / ry * gt.size_mm[1])
-                metric = Metric(sv.chart, directions=observed_directions(capture, pt))
+                metric = Metric(sv.chart, directions=geometry.at(pt))
                 self.picks[m].append((int(p), metric))
 
     def errors(self, sv: SVBRDF) -> dict[str, float]:

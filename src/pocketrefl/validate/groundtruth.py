@@ -119,6 +119,44 @@ def load_ground_truth_svbrdf(capture: str | os.PathLike[str]):
     return load(folder)
 
 
+@dataclass
+class ObservedGeometry:
+    """The light and view geometry of a simulated capture (``ground_truth/``), loaded once."""
+
+    eye_mm: NDArray[np.float64]
+    p0: NDArray[np.float64]  # (F, 3) tube end points of the lit frames, world mm
+    p1: NDArray[np.float64]
+    size_mm: NDArray[np.float64]
+
+    @classmethod
+    def load(cls, capture: str | os.PathLike[str]) -> ObservedGeometry:
+        folder = Path(capture)
+        gt = folder / "ground_truth"
+        cam = json.loads((gt / "camera.json").read_text())
+        frames = [
+            f
+            for f in json.loads((gt / "light_path.json").read_text())["frames"]
+            if f.get("on", True)
+        ]
+        size = json.loads((folder / "capture.json").read_text())["target"]["size_mm"]
+        return cls(
+            np.asarray(cam["eye_mm"], float),
+            np.array([f["p0"] for f in frames], float).reshape(-1, 3),
+            np.array([f["p1"] for f in frames], float).reshape(-1, 3),
+            np.asarray(size, float),
+        )
+
+    def at(self, point_mm, *, samples: int = 9):
+        """(wi, wo), (F · samples, 3): every lit frame's ``samples`` points along the tube."""
+        p = np.array([point_mm[0] - self.size_mm[0] / 2, point_mm[1] - self.size_mm[1] / 2, 0.0])
+        wo = (self.eye_mm - p) / np.linalg.norm(self.eye_mm - p)
+        u = (np.arange(samples) + 0.5) / samples
+        pts = self.p0[:, None] + u[None, :, None] * (self.p1 - self.p0)[:, None]
+        d = (pts - p).reshape(-1, 3)
+        wi = d / np.linalg.norm(d, axis=1, keepdims=True)
+        return wi, np.broadcast_to(wo, wi.shape).copy()
+
+
 def observed_directions(capture: str | os.PathLike[str], point_mm, *, samples: int = 9):
     """Light and view directions a simulated capture observed at a target point.
 
@@ -126,22 +164,4 @@ def observed_directions(capture: str | os.PathLike[str], point_mm, *, samples: i
     directions towards evenly spaced points of the tube (from ``ground_truth/light_path.json``)
     with the view towards the camera (``ground_truth/camera.json``). Returns (wi, wo), (N, 3).
     """
-    folder = Path(capture)
-    gt = folder / "ground_truth"
-    cam = json.loads((gt / "camera.json").read_text())
-    path = json.loads((gt / "light_path.json").read_text())
-    size = np.asarray(json.loads((folder / "capture.json").read_text())["target"]["size_mm"], float)
-    p = np.array([point_mm[0] - size[0] / 2, point_mm[1] - size[1] / 2, 0.0])
-    eye = np.asarray(cam["eye_mm"], float)
-    wo = (eye - p) / np.linalg.norm(eye - p)
-    u = (np.arange(samples) + 0.5) / samples
-    wis = []
-    for f in path["frames"]:
-        if not f.get("on", True):
-            continue
-        p0, p1 = np.asarray(f["p0"], float), np.asarray(f["p1"], float)
-        pts = p0[None] + u[:, None] * (p1 - p0)[None]
-        d = pts - p[None]
-        wis.append(d / np.linalg.norm(d, axis=1, keepdims=True))
-    wi = np.concatenate(wis)
-    return wi, np.broadcast_to(wo, wi.shape).copy()
+    return ObservedGeometry.load(capture).at(point_mm, samples=samples)
