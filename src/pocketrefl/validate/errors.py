@@ -61,12 +61,15 @@ class MaterialError:
     extra: dict[str, float] = field(default_factory=dict)
 
 
-def basis(chart, wi: NDArray[np.float64], wo: NDArray[np.float64]) -> NDArray[np.float64]:
+def basis(
+    chart, wi: NDArray[np.float64], wo: NDArray[np.float64], norms=None
+) -> NDArray[np.float64]:
     """[1/π, b_1, …, b_J] at the pairs (wi, wo): (N, J+1), zero below the horizon.
 
     A reconstruction's BRDF is ``x_c · basis`` with x from :func:`coefficients` (Eq. 3).
+    ``norms``: the chart's :func:`~pocketrefl.svbrdf.svbrdf.lobe_norms` when already known.
     """
-    norms = lobe_norms(chart)
+    norms = lobe_norms(chart) if norms is None else norms
     up = ((wi[:, 2] > 0) & (wo[:, 2] > 0)).astype(float)
     cols = [up / np.pi]
     for t, nrm in zip(chart.specular, norms, strict=True):
@@ -84,6 +87,7 @@ class Metric:
         resolution: str = "default",
         max_angle_deg: float | None = None,
         directions=None,
+        norms=None,
     ) -> None:
         if directions is not None:  # explicit (wi, wo[, weights]), e.g. the observed pairs
             wi, wo = directions[0], directions[1]
@@ -98,7 +102,7 @@ class Metric:
         self.wi, self.wo = wi, wo
         self.W = w * wi[:, 2] ** 2
         self.D = float(np.sum(self.W))
-        self.Phi = basis(chart, wi, wo)  # (N, J+1)
+        self.Phi = basis(chart, wi, wo, norms)  # (N, J+1)
         self.Q = self.Phi.T @ (self.Phi * self.W[:, None])
         self._terms: dict[int, tuple] = {}
 
@@ -208,6 +212,7 @@ class ObservedErrors:
         from .groundtruth import ObservedGeometry
 
         geometry = ObservedGeometry.load(capture)
+        norms = lobe_norms(sv.chart)
         self.gt = gt
         self.resolution = sv.resolution
         idx = gt.at_texels(sv.resolution, erode=erode)
@@ -224,7 +229,7 @@ class ObservedErrors:
             for p in pick:
                 r, c = divmod(int(p), rx)
                 pt = ((c + 0.5) / rx * gt.size_mm[0], (r + 0.5) / ry * gt.size_mm[1])
-                metric = Metric(sv.chart, directions=geometry.at(pt))
+                metric = Metric(sv.chart, directions=geometry.at(pt), norms=norms)
                 self.picks[m].append((int(p), metric))
 
     def errors(self, sv: SVBRDF) -> dict[str, float]:

@@ -103,12 +103,14 @@ def contact_sheet(sv, gt, materials: dict[str, dict[str, Any]], path, *, n: int 
     import matplotlib.pyplot as plt
 
     from ..svbrdf.images import srgb_encode_8bit
+    from ..svbrdf.svbrdf import lobe_norms
     from .errors import basis, coefficients
 
     worst = sorted(materials, key=lambda k: -materials[k]["whole"])[:n]
     idx = gt.at_texels(sv.resolution, erode=1).ravel()
     x = coefficients(sv)
     ok = np.isfinite(sv.residual.ravel())
+    norms = lobe_norms(sv.chart)
     cols = 4
     rows = max(1, -(-len(worst) // (cols // 2)))
     fig, axes = plt.subplots(rows, cols, figsize=(2.2 * cols, 2.4 * rows), squeeze=False)
@@ -118,7 +120,7 @@ def contact_sheet(sv, gt, materials: dict[str, dict[str, Any]], path, *, n: int 
         m = gt.names.index(name)
         xm = x[(idx == m) & ok].mean(axis=0)  # (3, J+1): the material's mean reconstruction
         truth = sphere_render(gt.brdfs[m].eval)
-        est = sphere_render(lambda wi, wo, xm=xm: basis(sv.chart, wi, wo) @ xm.T)
+        est = sphere_render(lambda wi, wo, xm=xm: basis(sv.chart, wi, wo, norms) @ xm.T)
         top = float(np.percentile(truth, 99.5)) or 1.0
         for j, (img, tag) in enumerate(((truth, "true"), (est, "reconstructed"))):
             ax = axes[i // 2, (i % 2) * 2 + j]
