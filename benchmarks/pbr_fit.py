@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 from pathlib import Path
 
@@ -45,6 +46,12 @@ def _target(work: Path) -> tuple[Path, SVBRDF]:
     if not (out / "svbrdf.json").exists():
         reconstruct(cap, out, resolution=256, progress=False)
     return cap, pocketrefl.load(out)
+
+
+def _cpu() -> float:
+    """CPU seconds of this process, all threads (less sensitive to a shared machine's load)."""
+    t = os.times()
+    return t.user + t.system
 
 
 def _stats(e: np.ndarray) -> dict[str, float]:
@@ -116,22 +123,23 @@ def main() -> None:
     cap, sv = _target(Path(args.work))
     fit_pbr(upsample(sv, 8))  # warm the JIT (cached on disk after the first run)
     res: dict[str, object] = {"resolution": list(sv.resolution)}
-    t = time.perf_counter()
+    t, c = time.perf_counter(), _cpu()
     fit = fit_pbr(sv)
-    res["fit_256"] = {"seconds": time.perf_counter() - t, **fit.info,
+    res["fit_256"] = {"seconds": time.perf_counter() - t, "cpu_seconds": _cpu() - c, **fit.info,
                       "fit_error_theta80": _stats(fit.fit_error)}  # fmt: skip
     whole = fit_pbr(sv, max_angle_deg=None)
     res["fit_256"]["fit_error_whole"] = _stats(whole.fit_error)
     res["materials"] = _against_truth(cap, sv, fit)
     if not args.skip_1024:
         big = upsample(sv, 1024)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), _cpu()
         fbig = fit_pbr(big)
-        res["fit_1024"] = {"seconds": time.perf_counter() - t, **fbig.info,
-                           "fit_error_theta80": _stats(fbig.fit_error)}  # fmt: skip
+        res["fit_1024"] = {"seconds": time.perf_counter() - t, "cpu_seconds": _cpu() - c,
+                           **fbig.info, "fit_error_theta80": _stats(fbig.fit_error)}  # fmt: skip
     f = res["fit_256"]
     print(f"glTF fit of a {sv.resolution[0]}x{sv.resolution[1]} reconstruction "
-          f"({f['clusters']} lobe clusters): {f['seconds']:.1f} s")  # fmt: skip
+          f"({f['clusters']} lobe clusters): {f['seconds']:.1f} s wall, "
+          f"{f['cpu_seconds']:.1f} s CPU")  # fmt: skip
     for key, label in (("fit_error_theta80", "θ ≤ 80°"), ("fit_error_whole", "whole")):
         s = f[key]
         print(f"  fit error vs the SVBRDF, {label:8s}: mean {100 * s['mean']:.1f} %, "
@@ -147,7 +155,8 @@ def main() -> None:
           f"{100 * mean['svbrdf_whole']:7.1f}% {100 * mean['gltf_whole']:7.1f}%")  # fmt: skip
     if "fit_1024" in res:
         b = res["fit_1024"]
-        print(f"glTF fit at 1024x1024 ({b['clusters']} lobe clusters): {b['seconds']:.1f} s")
+        print(f"glTF fit at 1024x1024 ({b['clusters']} lobe clusters): {b['seconds']:.1f} s "
+              f"wall, {b['cpu_seconds']:.1f} s CPU")  # fmt: skip
     print("(times on a shared machine: 2 cores shared by several jobs)")
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1))

@@ -454,7 +454,7 @@ def shape_positions(gram_t, hl_t, qll):
 
 @pjit
 def fit_texels(d, s, cluster, t0, gram_t, h0_t, hl_t, q00, q0l, qll, iters):
-    """Fit every texel: θ (P, 8), table position t (P,) and squared error summed over RGB (P,).
+    """Fit every texel: θ (P, 8) and roughness-table position t (P,).
 
     Per texel: two starts (dielectric: base = d, f0 = s, specular 1; metal: base = s,
     metallic 1) at the cluster's shape position t0, the better one refined at t0 ± 1 and at the
@@ -463,7 +463,6 @@ def fit_texels(d, s, cluster, t0, gram_t, h0_t, hl_t, q00, q0l, qll, iters):
     p_count = d.shape[0]
     theta = np.zeros((p_count, 8))
     tpos = np.zeros(p_count)
-    err2 = np.zeros(p_count)
     n = gram_t.shape[0]
     for p in prange(p_count):
         ci = cluster[p]
@@ -516,8 +515,7 @@ def fit_texels(d, s, cluster, t0, gram_t, h0_t, hl_t, q00, q0l, qll, iters):
         for k in range(8):
             theta[p, k] = best[k]
         tpos[p] = tbest
-        err2[p] = max(fbest, 0.0)
-    return theta, tpos, err2
+    return theta, tpos
 
 
 @pjit

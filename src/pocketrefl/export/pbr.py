@@ -319,37 +319,20 @@ def fit_pbr(
     u, cluster = _lobe_clusters(svbrdf)
     theta = np.zeros((p, 8))
     tpos = np.zeros(p)
-    err2 = np.zeros(p)
-    a_max = np.max(d + s, axis=1)
+    a_max = np.max(d + s, axis=1)  # the albedo at normal view, d + s (b_j normalized there)
     order = np.argsort(cluster, kind="stable")
     bounds = np.searchsorted(cluster[order], np.arange(0, len(u) + _CHUNK, _CHUNK))
-    h0_t = np.ascontiguousarray(tab.cross[:, :, 0])
     with progress_bar(progress) as bar:
         task = bar.add_task("PBR fit", total=p)
         for c0, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
-            if hi <= lo:
-                continue
-            sel = order[lo:hi]
-            uc = u[c0 * _CHUNK : (c0 + 1) * _CHUNK]
-            n, j = tab.cross.shape[0], tab.cross.shape[2] - 1
-            lobes = tab.cross[:, :, 1:].reshape(n * 4, j)
-            hl_t = np.ascontiguousarray((uc @ lobes.T).reshape(len(uc), n, 4))
-            q0l = uc @ tab.q[0, 1:]
-            qll = np.sum((uc @ tab.q[1:, 1:]) * uc, axis=1)
-            t0 = K.shape_positions(tab.gram, hl_t, qll)
-            local = cluster[sel] - c0 * _CHUNK
-            th, tp, e2 = K.fit_texels(
-                d[sel], s[sel], local, t0, tab.gram, h0_t, hl_t, tab.q[0, 0], q0l, qll,
-                _ITERATIONS,
-            )  # fmt: skip
-            theta[sel], tpos[sel], err2[sel] = th, tp, e2
-            alb_l = uc @ tab.albedo[:, 1:].T  # (C, views)
-            per_view = (
-                d[sel, None, :] * tab.albedo[None, :, 0, None]
-                + s[sel, None, :] * alb_l[local][:, :, None]
-            )
-            a_max[sel] = np.maximum(a_max[sel], per_view.max(axis=(1, 2)))
-            bar.advance(task, len(sel))
+            if hi > lo:
+                sel = order[lo:hi]
+                first = c0 * _CHUNK
+                th, tp, am = _fit_chunk(d[sel], s[sel], u[first : first + _CHUNK],
+                                        cluster[sel] - first, tab)  # fmt: skip
+                theta[sel], tpos[sel] = th, tp
+                a_max[sel] = np.maximum(a_max[sel], am)
+                bar.advance(task, len(sel))
     fit = _assemble(svbrdf, theta, tpos, tab, ok)
     # the exported IOR may clip a few f0 values: the error is that of the exported material
     theta[:, 5:8] = fit.f0.reshape(p, 3)
@@ -366,6 +349,25 @@ def fit_pbr(
         "time_s": round(time.perf_counter() - t_start, 3),
     }
     return fit
+
+
+def _fit_chunk(d, s, uc, local, tab: _Tables):
+    """Fit the texels of a chunk of clusters: θ (P, 8), table positions (P,) and A_max over
+    the quadrature's views (P,)."""
+    n, j = tab.cross.shape[0], tab.cross.shape[2] - 1
+    lobes = tab.cross[:, :, 1:].reshape(n * 4, j)
+    hl_t = np.ascontiguousarray((uc @ lobes.T).reshape(len(uc), n, 4))  # Σ_j u_j ⟨φ_a, b_j⟩
+    q0l = uc @ tab.q[0, 1:]
+    qll = np.sum((uc @ tab.q[1:, 1:]) * uc, axis=1)
+    t0 = K.shape_positions(tab.gram, hl_t, qll)
+    h0_t = np.ascontiguousarray(tab.cross[:, :, 0])
+    theta, tpos = K.fit_texels(d, s, local, t0, tab.gram, h0_t, hl_t, tab.q[0, 0], q0l, qll,
+                                  _ITERATIONS)  # fmt: skip
+    alb_l = uc @ tab.albedo[:, 1:].T  # (C, views): the lobe mixture's directional albedo
+    per_view = (
+        d[:, None, :] * tab.albedo[None, :, 0, None] + s[:, None, :] * alb_l[local][..., None]
+    )
+    return theta, tpos, per_view.max(axis=(1, 2))
 
 
 def _errors(d, s, u, cluster, theta, tpos, tab) -> NDArray[np.float64]:
