@@ -216,3 +216,29 @@ def test_cli_render(tmp_path):
         assert out.exists()
     res = CliRunner().invoke(main, [*args, "--light-pos", "1,2"])
     assert res.exit_code == 2 and "three comma-separated" in res.output
+
+
+@pytest.mark.parametrize("suffix", [".exr", ".hdr"])
+def test_load_environment_files(tmp_path, suffix):
+    """An equirect written as EXR (OpenEXR) or Radiance HDR (OpenCV) loads as the same sky."""
+    import cv2
+
+    from pocketrefl.render.lights import load_environment
+    from pocketrefl.svbrdf.images import write_exr
+
+    img = sky(16)
+    path = tmp_path / f"sky{suffix}"
+    if suffix == ".exr":
+        write_exr(path, img)
+    else:
+        assert cv2.imwrite(str(path), np.ascontiguousarray(img[..., ::-1]))
+    env = load_environment(path, samples=8)
+    # RGBE shares one exponent per pixel: 8 bits of mantissa relative to the largest channel
+    tol = (1e-6 if suffix == ".exr" else 0.01) * img.max(axis=2, keepdims=True)
+    assert np.all(np.abs(env.levels[0] - img) <= tol)
+    assert env.samples == 8
+    (tmp_path / "a.txt").write_text("x")
+    with pytest.raises(InputError, match="format"):
+        load_environment(tmp_path / "a.txt")
+    with pytest.raises(InputError, match="not found"):
+        load_environment(tmp_path / "missing.exr")
