@@ -151,3 +151,20 @@ def test_observed_geometry_matches_a_frame_by_frame_loop(tmp_path):
             want.append((q - p) / np.linalg.norm(q - p))
     np.testing.assert_allclose(wi, np.array(want), rtol=1e-12)
     np.testing.assert_allclose(wo, np.tile((eye - p) / np.linalg.norm(eye - p), (15, 1)))
+
+
+def test_span_floor_in_gram_form_equals_scipy_nnls_on_the_weighted_samples():
+    """The Gram-form floor equals scipy's NNLS on the √W-weighted quadrature rows."""
+    from scipy.optimize import nnls
+
+    from pocketrefl.brdf.metrics import max_albedo
+    from pocketrefl.validate.errors import Metric
+
+    chart = load_chart()
+    brdf = get_material("steel").brdf()
+    got = span_errors(chart, {"m": brdf}, max_angle_deg=60)["m"]
+    m = Metric(chart, max_angle_deg=60)
+    sw = np.sqrt(m.W / m.D)[:, None]
+    rho = brdf.eval(m.wi, m.wo) * sw
+    res2 = [nnls(m.Phi * sw, rho[:, c])[1] ** 2 for c in range(3)]
+    assert got == pytest.approx(np.sqrt(np.mean(res2)) / max_albedo(brdf), rel=1e-6)

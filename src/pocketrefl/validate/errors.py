@@ -129,16 +129,16 @@ def span_errors(chart, brdfs: dict[str, object], *, max_angle_deg: float | None 
     error of any reconstruction from that chart, whatever the capture observed. ``brdfs`` maps
     names to BRDFs; returns name → error.
     """
-    from scipy.optimize import nnls
+    from ..reconstruct.nnls import nnls_gram
 
     m = Metric(chart, max_angle_deg=max_angle_deg)
-    sw = np.sqrt(m.W / m.D)[:, None]
-    A = m.Phi * sw
     out = {}
-    for name, brdf in brdfs.items():
-        rho = brdf.eval(m.wi, m.wo) * sw
-        res2 = [nnls(A, rho[:, c])[1] ** 2 for c in range(3)]
-        out[name] = float(np.sqrt(np.mean(res2)) / max_albedo(brdf))
+    for name, brdf in brdfs.items():  # min_x ≥ 0 of xᵀQx − 2xᵀq_c + t_c, in Gram form
+        rho = brdf.eval(m.wi, m.wo)
+        q = m.Phi.T @ (rho * m.W[:, None])
+        t = np.sum(rho**2 * m.W[:, None], axis=0)
+        res2 = [nnls_gram(m.Q, q[:, c], float(t[c]))[1] for c in range(3)]
+        out[name] = float(np.sqrt(max(np.mean(res2), 0.0) / m.D) / max_albedo(brdf))
     return out
 
 
