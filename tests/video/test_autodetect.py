@@ -61,9 +61,20 @@ def bare_video(marker_capture, tmp_path_factory):
     return d
 
 
-def test_a_bare_video_is_completed(marker_capture, bare_video):
+KW = dict(resolution=16, progress=False, n_candidates=2000)
+
+
+@pytest.fixture(scope="module")
+def video_run(bare_video, tmp_path_factory):
+    """``reconstruct`` of the bare video (markers, light-off frame and passes found)."""
+    from pocketrefl.pipeline import reconstruct
+
+    return reconstruct(bare_video / "capture.mp4", tmp_path_factory.mktemp("vid") / "sv", **KW)
+
+
+def test_a_bare_video_is_completed(marker_capture, video_run):
     truth = load_capture(marker_capture / "capture.json")
-    cap = resolve_capture(bare_video / "capture.mp4")
+    cap = load_capture(video_run.path / "capture.json")  # what the run inferred, written out
     assert cap.light_off_frame == 0
     assert [(p.first_frame, p.last_frame, p.light_motion) for p in cap.passes] == [(1, 60, "y")]
     np.testing.assert_allclose(cap.chart_corners_px, truth.chart_corners_px, atol=0.6)
@@ -92,21 +103,19 @@ def test_missing_corners_come_from_the_markers(marker_capture, tmp_path):
     assert cap.passes == truth.passes  # given fields stay as given
 
 
-def test_video_path_error_within_1_5x_of_png_frames(marker_capture, bare_video, tmp_path):
+def test_video_path_error_within_1_5x_of_png_frames(marker_capture, video_run, tmp_path):
     from pocketrefl.pipeline import reconstruct
     from pocketrefl.svbrdf import load
     from pocketrefl.validate import load_ground_truth, material_errors
 
     gt = load_ground_truth(marker_capture)
-    kw = dict(resolution=16, progress=False, n_candidates=2000)
-    png = reconstruct(marker_capture / "capture.json", tmp_path / "png", **kw)
-    vid = reconstruct(bare_video / "capture.mp4", tmp_path / "vid", **kw)
+    png = reconstruct(marker_capture / "capture.json", tmp_path / "png", **KW)
     e_png = np.mean([m.mean for m in material_errors(png.svbrdf, gt)])
-    e_vid = np.mean([m.mean for m in material_errors(vid.svbrdf, gt)])
+    e_vid = np.mean([m.mean for m in material_errors(video_run.svbrdf, gt)])
     assert e_vid <= 1.5 * e_png, (e_vid, e_png)
     # the inferred capture.json beside the maps repeats the run
-    again = reconstruct(tmp_path / "vid" / "capture.json", tmp_path / "again", **kw)
-    np.testing.assert_array_equal(again.svbrdf.diffuse, load(tmp_path / "vid").diffuse)
+    again = reconstruct(video_run.path / "capture.json", tmp_path / "again", **KW)
+    np.testing.assert_array_equal(again.svbrdf.diffuse, load(video_run.path).diffuse)
     assert not (tmp_path / "png" / "capture.json").exists()
 
 

@@ -196,9 +196,9 @@ def test_layout_errors_name_the_field(edit, field):
     assert e.value.field == field
 
 
-@pytest.mark.parametrize("name", ["capture.json", "capture-video.json"])
-def test_simulated_markers_give_the_true_corners(marker_capture, name):
-    cap = load_capture(marker_capture / name)
+def test_simulated_markers_give_the_true_corners(marker_capture):
+    # PNG frames here; the H.264 video is checked in test_autodetect.py
+    cap = load_capture(marker_capture / "capture.json")
     chart = load_chart(cap.chart_spec)
     lay = marker_layout(chart)
     src = open_frames(cap)

@@ -74,6 +74,8 @@ OFF_FACTOR = 1.5
 """Frames whose Lambertian tile is within this factor of the darkest are dark (light off)."""
 TARGET_GRID = 8
 """Patches per side of the coarse target grid :func:`scan_capture` keeps."""
+PATCH_PIXELS = 256
+"""About this many pixels of each target patch are averaged (every k-th of its pixels)."""
 
 
 @dataclass
@@ -92,7 +94,7 @@ class Scan:
         saturation level.
     target
         ``(G * G, N)`` float32 mean linear luminance (channel mean) of the target patches,
-        row-major over a ``G × G`` grid of the target.
+        row-major over a ``G × G`` grid of the target (about ``PATCH_PIXELS`` pixels each).
     lambertian
         Row of the Lambertian tile in :attr:`tiles`.
     centres_mm
@@ -151,7 +153,9 @@ def scan_capture(
     for r in range(grid):
         for c in range(grid):
             rect = [c * w / grid, r * h / grid, (c + 1) * w / grid, (r + 1) * h / grid]
-            groups.append(tile_pixels(Ht, rect, 0.1, image_shape=src.shape))
+            rr, cc = tile_pixels(Ht, rect, 0.1, image_shape=src.shape)
+            step = max(1, rr.size // PATCH_PIXELS)  # a coarse view: a few hundred pixels
+            groups.append((rr[::step], cc[::step]))
     counts = np.array([g[0].size for g in groups])
     rows = np.concatenate([g[0] for g in groups])
     cols = np.concatenate([g[1] for g in groups])

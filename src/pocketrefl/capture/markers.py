@@ -61,6 +61,8 @@ MOVE_PX = 1.5
 """The camera moved when frames' markers shift by more than this from their average (px)."""
 MIN_DETECT_PX = 900
 """Frames are upsampled until their longer side has at least this many pixels for detection."""
+MAX_RETRY_PIXELS = 2_500_000
+"""The second, larger upsampling is tried only up to this many pixels (it is slow beyond)."""
 _UNIT = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 
 
@@ -209,9 +211,10 @@ def detect_in_image(
     found in the horizontally flipped frame. ``scale`` is the upsampling factor (default:
     enough for a longer side of ``MIN_DETECT_PX``). The frame is searched in each of ``views``
     (False: as it is, True: mirrored), at ``scale`` and then at the next larger factor (small
-    markers come and go with it); with ``wanted`` ids the search stops as soon as all of them
-    are found. ``lut`` (``(max_code + 1, 3)``, the camera response) linearizes the frame for
-    the corner refinement: an edge is halfway between black and white in *linear* light.
+    markers come and go with it; only up to ``MAX_RETRY_PIXELS``); with ``wanted`` ids the
+    search stops as soon as all of them are found. ``lut`` (``(max_code + 1, 3)``, the camera
+    response) linearizes the frame for the corner refinement: an edge is halfway between black
+    and white in *linear* light.
     """
     g = _grey(img)
     gf = g.astype(np.float32) if lut is None else _linear_grey(img, lut)
@@ -223,7 +226,7 @@ def detect_in_image(
     for s, mirrored in [(s, m) for s in (s0, s0 + 1) for m in views]:
         if want is not None and want <= set(out):
             break
-        if want is None and s > s0:
+        if s > s0 and (want is None or h * w * s * s > MAX_RETRY_PIXELS):
             break
         if big is None or big.shape[0] != h * s:
             big = cv2.resize(g, (w * s, h * s), interpolation=cv2.INTER_CUBIC) if s > 1 else g
