@@ -17,7 +17,7 @@ from pocketrefl.brdf import Fresnel, Microfacet
 from pocketrefl.brdf.metrics import quadrature
 from pocketrefl.brdf.split import directional_albedo
 from pocketrefl.export import PBRFit, fit_pbr, gltf_brdf
-from pocketrefl.export.pbr import f0_to_ior, ior_to_f0
+from pocketrefl.export.pbr import DIELECTRIC_F0_MAX, f0_to_ior, ior_to_f0
 
 
 def _dirs(rng, n):
@@ -177,12 +177,9 @@ def test_round_trip_recovers_gltf_tiles(gltf_fit):
     sv, fit = gltf_fit
     for j, (_, r, f0) in enumerate(GLTF_TILES):
         np.testing.assert_allclose(fit.roughness[0, j], r, rtol=2e-3)
-        m, w = fit.metallic[0, j], fit.specular[0, j]
-        # a black dielectric with f0 and a metal with base f0 are the same BRDF: compare the
-        # effective normal-incidence reflectance k₃ of the module docstring
-        eff = m * fit.base_color[0, j] + (1 - m) * w * fit.f0[0, j]
-        np.testing.assert_allclose(eff, f0, atol=2e-3)
-        np.testing.assert_allclose((1 - m) * fit.base_color[0, j], 0.0, atol=2e-3)
+        # f0 ≥ 0.6 is beyond any dielectric (f0 ≤ DIELECTRIC_F0_MAX): a metal of base f0
+        np.testing.assert_allclose(fit.metallic[0, j], 1.0, atol=2e-3)
+        np.testing.assert_allclose(fit.base_color[0, j], f0, atol=2e-3)
         assert fit.fit_error[0, j] < 2e-3
     lam = len(GLTF_TILES)
     np.testing.assert_allclose(fit.base_color[0, lam], [0.5, 0.3, 0.2], atol=1e-4)
@@ -226,7 +223,8 @@ def test_fit_error_map_is_the_direct_integral(random_fit, max_angle):
 
 def test_fit_is_as_good_as_scipy_least_squares(random_fit):
     """Slow reference: scipy's bounded least squares on the full quadrature residuals of the
-    spec-written BRDF, from a dielectric and a metal start, finds no better glTF material."""
+    spec-written BRDF (IOR 1.5, dielectric f0 ≤ DIELECTRIC_F0_MAX as in the fit), from a
+    dielectric and a metal start, finds no better glTF material."""
     sv, fit = random_fit
     q = quadrature("coarse")
     geom = geometry(q.wi, q.wo)
@@ -239,10 +237,11 @@ def test_fit_is_as_good_as_scipy_least_squares(random_fit):
         return gltf_naive(q.wi, q.wo, x[0:3], x[3], x[4], x[5], x[6:9], 1.5, geom=geom)
 
     d, s = sv.diffuse[row, col], sv.specular[row, col]
-    lo, hi = [0, 0, 0, 0, 0.06, 0, 0, 0, 0], [1, 1, 1, 1, 1, 1, 25, 25, 25]
+    cap = DIELECTRIC_F0_MAX / 0.04  # the same bound on the dielectric f0 as the fit's
+    lo, hi = [0, 0, 0, 0, 0.06, 0, 0, 0, 0], [1, 1, 1, 1, 1, 1, cap, cap, cap]
     best = np.inf
     for x0 in (
-        np.r_[d, 0.0, 0.3, 1.0, np.minimum(s / 0.04, 25)],
+        np.r_[d, 0.0, 0.3, 1.0, np.minimum(s / 0.04, cap)],
         np.r_[np.minimum(s, 1), 1.0, 0.3, 1.0, np.ones(3)],
     ):
         res = least_squares(
@@ -296,7 +295,8 @@ def test_maps_are_in_range(random_fit):
         a = getattr(fit, name)
         assert a.min() >= 0 and a.max() <= 1, name
     assert fit.roughness.min() >= 0.06 - 1e-6 and fit.roughness.max() <= 1
-    assert fit.ior >= 1.5
+    assert 1.5 <= fit.ior <= f0_to_ior(DIELECTRIC_F0_MAX) + 1e-9
+    assert fit.f0.max() <= DIELECTRIC_F0_MAX + 1e-6
 
 
 def test_bad_input(random_fit):

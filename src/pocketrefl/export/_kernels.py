@@ -273,11 +273,12 @@ def _solve_free(mat, rhs, free, out):
 
 
 @njit
-def _inner_fit(th, gram, h, tt, iters):
+def _inner_fit(th, gram, h, tt, iters, f0_max):
     """Box-constrained Levenberg–Marquardt on θ at fixed roughness; θ updated in place.
 
-    Variables at a bound whose gradient points outwards are held (projected Newton); returns
-    the final squared error (summed over the channels).
+    Bounds: [0, 1], and [0, f0_max] for the dielectric f0 (a dielectric reflecting more is a
+    metal). Variables at a bound whose gradient points outwards are held (projected Newton);
+    returns the final squared error (summed over the channels).
     """
     k = np.empty((3, 4))
     jac = np.empty((3, 4, 8))
@@ -289,6 +290,8 @@ def _inner_fit(th, gram, h, tt, iters):
     free = np.empty(8, np.bool_)
     gk = np.empty(4)
     gj = np.empty((4, 8))
+    upper = np.ones(8)
+    upper[5:8] = f0_max
     _coefficients(th, k, jac)
     f = _objective(k, gram, h, tt)
     lam = 1e-3
@@ -323,7 +326,8 @@ def _inner_fit(th, gram, h, tt, iters):
             for q in range(p):
                 hess[p, q] = hess[q, p]
             tr += hess[p, p]
-            free[p] = not ((th[p] <= 0.0 and grad[p] > 0.0) or (th[p] >= 1.0 and grad[p] < 0.0))
+            at_hi = th[p] >= upper[p] and grad[p] < 0.0
+            free[p] = not ((th[p] <= 0.0 and grad[p] > 0.0) or at_hi)
         improved = False
         for _t in range(12):
             for p in range(8):
@@ -335,7 +339,7 @@ def _inner_fit(th, gram, h, tt, iters):
                 lam *= 4.0
                 continue
             for p in range(8):
-                trial[p] = min(1.0, max(0.0, th[p] + step[p]))
+                trial[p] = min(upper[p], max(0.0, th[p] + step[p]))
             _coefficients(trial, k, jac)
             f_new = _objective(k, gram, h, tt)
             if f_new < f:
@@ -392,7 +396,7 @@ def _tables_at(t, gram_t, h0_t, hl_t, gram, h0, hl):
 
 
 @njit
-def _fit_at(t, th, d, s, gram_t, h0_t, hl_t, tt, iters):
+def _fit_at(t, th, d, s, gram_t, h0_t, hl_t, tt, iters, f0_max):
     gram = np.empty((4, 4))
     h0 = np.empty(4)
     hl = np.empty(4)
@@ -401,7 +405,7 @@ def _fit_at(t, th, d, s, gram_t, h0_t, hl_t, tt, iters):
     for c in range(3):
         for a in range(4):
             h[c, a] = d[c] * h0[a] + s[c] * hl[a]
-    return _inner_fit(th, gram, h, tt, iters)
+    return _inner_fit(th, gram, h, tt, iters, f0_max)
 
 
 @njit
@@ -453,7 +457,7 @@ def shape_positions(gram_t, hl_t, qll):
 
 
 @pjit
-def fit_texels(d, s, cluster, t0, gram_t, h0_t, hl_t, q00, q0l, qll, iters):
+def fit_texels(d, s, cluster, t0, gram_t, h0_t, hl_t, q00, q0l, qll, iters, f0_max):
     """Fit every texel: θ (P, 8) and roughness-table position t (P,).
 
     Per texel: two starts (dielectric: base = d, f0 = s, specular 1; metal: base = s,
@@ -477,22 +481,22 @@ def fit_texels(d, s, cluster, t0, gram_t, h0_t, hl_t, q00, q0l, qll, iters):
         b = np.zeros(8)
         for c in range(3):
             a[c] = min(1.0, dp[c])
-            a[5 + c] = min(1.0, sp[c])
+            a[5 + c] = min(f0_max, sp[c])
             b[c] = min(1.0, sp[c])
         a[4] = 1.0
         b[3] = 1.0
         b[4] = 1.0
-        fa = _fit_at(t, a, dp, sp, gram_t, h0_t, hlc, tt, iters)
-        fb = _fit_at(t, b, dp, sp, gram_t, h0_t, hlc, tt, iters)
+        fa = _fit_at(t, a, dp, sp, gram_t, h0_t, hlc, tt, iters, f0_max)
+        fb = _fit_at(t, b, dp, sp, gram_t, h0_t, hlc, tt, iters, f0_max)
         best = a.copy() if fa <= fb else b.copy()
         fbest = min(fa, fb)
         tbest = t
         lo = max(t - 1.0, 0.0)
         hi = min(t + 1.0, n - 1.0)
         th_lo = best.copy()
-        f_lo = _fit_at(lo, th_lo, dp, sp, gram_t, h0_t, hlc, tt, iters)
+        f_lo = _fit_at(lo, th_lo, dp, sp, gram_t, h0_t, hlc, tt, iters, f0_max)
         th_hi = best.copy()
-        f_hi = _fit_at(hi, th_hi, dp, sp, gram_t, h0_t, hlc, tt, iters)
+        f_hi = _fit_at(hi, th_hi, dp, sp, gram_t, h0_t, hlc, tt, iters, f0_max)
         f_mid = fbest
         if f_lo < fbest:
             best, fbest, tbest = th_lo.copy(), f_lo, lo
@@ -509,7 +513,7 @@ def fit_texels(d, s, cluster, t0, gram_t, h0_t, hl_t, q00, q0l, qll, iters):
                 if ca > 0.0:
                     tv = min(max(t - cb / (2.0 * ca), lo), hi)
                     th_v = best.copy()
-                    f_v = _fit_at(tv, th_v, dp, sp, gram_t, h0_t, hlc, tt, iters)
+                    f_v = _fit_at(tv, th_v, dp, sp, gram_t, h0_t, hlc, tt, iters, f0_max)
                     if f_v < fbest:
                         best, fbest, tbest = th_v, f_v, tv
         for k in range(8):

@@ -52,7 +52,9 @@ __all__ = ["PBRFit", "fit_pbr", "gltf_brdf", "ior_to_f0", "f0_to_ior", "ROUGHNES
 ROUGHNESS_RANGE = (0.06, 1.0)
 N_NODES = 256
 WEIGHT_STEP = 1024  # lobe weights are rounded to 1/WEIGHT_STEP to form clusters
-MAX_IOR_F0 = 0.98  # the material's IOR holds the largest dielectric f0 up to this value
+# the largest dielectric f0 fitted, 0.18 (IOR 2.45, diamond's): glTF dielectrics reflect
+# 2-8 % at normal incidence; a texel that reflects more is fitted as (partly) metal
+DIELECTRIC_F0_MAX = 0.18
 _ITERATIONS = 20
 _CHUNK = 4096  # clusters per kernel call (bounds the lobe tables' memory)
 
@@ -114,8 +116,9 @@ class PBRFit:
     specular_color : (Ry, Rx, 3) float32
         KHR_materials_specular ``specularColor`` (linear RGB, in [0, 1]; the factor is 1).
     ior : float
-        KHR_materials_ior ``ior``: one scalar per material (glTF has no IOR texture), chosen so
-        that the largest fitted dielectric f0 = ((ior − 1)/(ior + 1))² · specularColor fits.
+        KHR_materials_ior ``ior``: one scalar per material (glTF has no IOR texture), in
+        [1.5, 2.45]: the smallest whose f0 = ((ior − 1)/(ior + 1))² holds the largest fitted
+        dielectric f0 (≤ ``DIELECTRIC_F0_MAX``), so that specularColor = f0 / f0(ior) ≤ 1.
     fit_error : (Ry, Rx) float32
         Relative Ngan-style error of the glTF BRDF against the SVBRDF over the hemisphere
         (module docstring); NaN where the SVBRDF was not reconstructed.
@@ -362,7 +365,7 @@ def _fit_chunk(d, s, uc, local, tab: _Tables):
     t0 = K.shape_positions(tab.gram, hl_t, qll)
     h0_t = np.ascontiguousarray(tab.cross[:, :, 0])
     theta, tpos = K.fit_texels(d, s, local, t0, tab.gram, h0_t, hl_t, tab.q[0, 0], q0l, qll,
-                                  _ITERATIONS)  # fmt: skip
+                                  _ITERATIONS, DIELECTRIC_F0_MAX)  # fmt: skip
     alb_l = uc @ tab.albedo[:, 1:].T  # (C, views): the lobe mixture's directional albedo
     per_view = (
         d[:, None, :] * tab.albedo[None, :, 0, None] + s[:, None, :] * alb_l[local][..., None]
@@ -390,7 +393,7 @@ def _assemble(sv: SVBRDF, theta, tpos, tab: _Tables, ok) -> PBRFit:
     rough = np.sqrt(np.exp(log_a))
     base, metallic, spec, f0 = theta[:, 0:3], theta[:, 3], theta[:, 4], theta[:, 5:8]
     matters = ok & ((1.0 - metallic) * spec > 1e-2)
-    f_ior = float(np.clip(f0[matters].max(), 0.04, MAX_IOR_F0)) if np.any(matters) else 0.04
+    f_ior = float(np.clip(f0[matters].max(), 0.04, DIELECTRIC_F0_MAX)) if np.any(matters) else 0.04
     ior = 1.5 if f_ior <= 0.04 else f0_to_ior(f_ior)
     f_ior = ior_to_f0(ior)
     color = np.clip(f0 / f_ior, 0.0, 1.0)
