@@ -3,9 +3,7 @@ synthetic detections with outliers and camera motion, and the simulated capture.
 
 import cv2
 import numpy as np
-import pytest
 
-from pocketrefl import InputError
 from pocketrefl.capture.frames import open_frames
 from pocketrefl.capture.markers import (
     OUTLIER_PX,
@@ -171,29 +169,16 @@ def test_markers_missing_from_most_frames_are_missing():
     assert fit.missing == [6] and 6 not in fit.corners
 
 
-@pytest.mark.parametrize(
-    "edit, field",
-    [
-        (lambda d: d["markers"][0].pop("corners_mm"), "markers[0]"),
-        (lambda d: d["markers"][1].update(dictionary="DICT_NOPE"), "markers[1].dictionary"),
-        (lambda d: d["target_card"].update(window_mm=[0, 5]), "target_card.window_mm"),
-    ],
-)
-def test_layout_errors_name_the_field(edit, field):
-    class Fake:
-        path = "chart.json"
-
-        def __init__(self, d):
-            self.d = d
-
-        def to_dict(self):
-            return self.d
-
-    d = example_layout(fallback_chart()).to_dict()
-    edit(d)
-    with pytest.raises(InputError) as e:
-        marker_layout(Fake(d))
-    assert e.value.field == field
+def test_the_layout_is_read_from_the_chart_fields():
+    chart = example_layout(fallback_chart(), (100.0, 80.0))
+    lay = marker_layout(chart)
+    assert [m.surface for m in lay.markers] == ["chart"] * 4 + ["target"] * 4
+    np.testing.assert_array_equal(lay.window_mm, [100.0, 80.0])
+    d = chart.to_dict()
+    np.testing.assert_array_equal(
+        lay.markers[5].corners_mm, d["target_card"]["markers"][1]["corners_mm"]
+    )
+    assert marker_layout(fallback_chart()).markers == []
 
 
 def test_simulated_markers_give_the_true_corners(marker_capture):

@@ -35,7 +35,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .._shared.errors import InputError
+from ..chart.markers import dictionary
 
 __all__ = [
     "MarkerSpec",
@@ -43,7 +43,6 @@ __all__ = [
     "Detections",
     "MarkerFit",
     "marker_layout",
-    "aruco_dictionary",
     "detect_in_image",
     "detect_markers",
     "refine_corners",
@@ -95,89 +94,30 @@ class MarkerLayout:
         return sorted({m.dictionary for m in self.markers})
 
 
-def _parse(entries: Any, surface: str, where: str, file: Any) -> list[MarkerSpec]:
-    if not isinstance(entries, list):
-        raise InputError("markers must be a list", file=file, field=where, value=entries)
-    out = []
-    for i, m in enumerate(entries):
-        f = f"{where}[{i}]"
-        if not isinstance(m, dict) or not {"id", "dictionary", "corners_mm"} <= set(m):
-            raise InputError(
-                "a marker needs 'id', 'dictionary' and 'corners_mm'", file=file, field=f, value=m
-            )
-        try:
-            c = np.asarray(m["corners_mm"], dtype=np.float64)
-        except (TypeError, ValueError):
-            c = np.zeros(0)
-        if c.shape != (4, 2) or not np.all(np.isfinite(c)):
-            raise InputError(
-                "corners_mm must be 4 finite corners [x, y] (OpenCV order)",
-                file=file,
-                field=f"{f}.corners_mm",
-                value=m["corners_mm"],
-            )
-        mid = m["id"]
-        if isinstance(mid, bool) or not isinstance(mid, (int, np.integer)) or mid < 0:
-            raise InputError("a marker id is a non-negative integer", file=file, field=f, value=mid)
-        aruco_dictionary(str(m["dictionary"]), file=file, field=f"{f}.dictionary")
-        out.append(MarkerSpec(int(mid), str(m["dictionary"]), surface, c))
-    return out
+def _specs(entries: Any, surface: str) -> list[MarkerSpec]:
+    return [
+        MarkerSpec(int(m["id"]), str(m["dictionary"]), surface, np.asarray(m["corners_mm"], float))
+        for m in entries or []
+    ]
 
 
 def marker_layout(chart: Any) -> MarkerLayout:
-    """The marker layout of a chart (``markers``, ``target_card``); empty when it has none."""
+    """The marker layout of a chart (``markers``, ``target_card``); empty when it has none.
+
+    Reads only those contract fields; :func:`pocketrefl.chart.load_chart` has validated them
+    (known dictionary, four corners, unique ids, clear of the tiles and of the window).
+    """
     d = chart.to_dict()
-    file = getattr(chart, "path", None)
-    found = _parse(d.get("markers") or [], "chart", "markers", file)
-    card = d.get("target_card")
-    window = None
-    if card is not None:
-        if not isinstance(card, dict):
-            raise InputError("target_card must be an object", file=file, field="target_card")
-        found += _parse(card.get("markers") or [], "target", "target_card.markers", file)
-        w = card.get("window_mm")
-        if w is not None:
-            try:
-                window = np.asarray(w, dtype=np.float64)
-            except (TypeError, ValueError):
-                window = np.zeros(0)
-            if window.shape != (2,) or not np.all(np.isfinite(window) & (window > 0)):
-                raise InputError(
-                    "window_mm must be [W, H], two positive numbers",
-                    file=file,
-                    field="target_card.window_mm",
-                    value=w,
-                )
-    ids = [m.id for m in found]
-    dup = sorted({i for i in ids if ids.count(i) > 1})
-    if dup:
-        raise InputError(
-            "marker ids must be unique across the chart and the target card",
-            file=file,
-            field="markers",
-            value=dup,
-        )
-    return MarkerLayout(found, window)
-
-
-def aruco_dictionary(name: str, *, file: Any = None, field: str | None = None) -> Any:
-    """The OpenCV predefined ArUco dictionary called ``name`` (``"DICT_4X4_50"`` …)."""
-    code = getattr(cv2.aruco, name, None) if name.startswith("DICT_") else None
-    if not isinstance(code, int):
-        raise InputError(
-            "unknown ArUco dictionary",
-            file=file,
-            field=field,
-            value=name,
-            hint="Use an OpenCV predefined dictionary name such as DICT_4X4_50",
-        )
-    return cv2.aruco.getPredefinedDictionary(code)
+    card = d.get("target_card") or {}
+    found = _specs(d.get("markers"), "chart") + _specs(card.get("markers"), "target")
+    w = card.get("window_mm")
+    return MarkerLayout(found, None if w is None else np.asarray(w, np.float64))
 
 
 def _detector(name: str) -> Any:
     p = cv2.aruco.DetectorParameters()
     p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-    return cv2.aruco.ArucoDetector(aruco_dictionary(name), p)
+    return cv2.aruco.ArucoDetector(dictionary(name), p)
 
 
 def _grey(img: NDArray[Any]) -> NDArray[np.uint8]:

@@ -18,7 +18,7 @@ by least squares on the log ratios and compares the residual with sRGB's. It rep
 picks the better (:class:`ResponseEstimate`).
 
 Accuracy (``docs/capture.md``): on simulated 320 × 180 × 120 captures whose sensor used a known
-pure gamma (1.8, 2.2, 2.6; two seeds each) the estimate is 2.4–3.0 % high (1.85, 2.26, 2.67).
+pure gamma (1.8, 2.2, 2.6; two seeds each) the estimate is 2.7–2.9 % high (1.85, 2.26, 2.67).
 What biases it upwards: the tiles' specular tails and the ambient light add to their diffuse
 reflection. An sRGB capture is fitted about as well by a gamma of 2.0 (the residuals differ
 by under 10 %): the estimate tells gammas apart, not sRGB from a 2.0 power law.

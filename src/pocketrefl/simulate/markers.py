@@ -23,7 +23,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._shared.errors import InputError
-from ..capture.markers import aruco_dictionary
+from ..capture.markers import marker_layout
+from ..chart.markers import dictionary as chart_dictionary
+from ..chart.markers import marker_cells as black_cells
 
 __all__ = [
     "MarkerLayer",
@@ -54,16 +56,14 @@ def marker_cells(dictionary: str, marker_id: int) -> NDArray[np.bool_]:
     marker_id
         The marker's id in that dictionary.
     """
-    d = aruco_dictionary(dictionary, field="markers[].dictionary")
-    n = int(d.markerSize)
-    if not (isinstance(marker_id, (int, np.integer)) and 0 <= marker_id < len(d.bytesList)):
+    size = int(chart_dictionary(dictionary, field="markers[].dictionary").bytesList.shape[0])
+    if not (isinstance(marker_id, (int, np.integer)) and 0 <= marker_id < size):
         raise InputError(
-            f"marker id is not in {dictionary} (0 … {len(d.bytesList) - 1})",
+            f"marker id is not in {dictionary} (0 … {size - 1})",
             field="markers[].id",
             value=marker_id,
         )
-    img = cv2.aruco.generateImageMarker(d, int(marker_id), n + 2, borderBits=1)
-    return img > 127
+    return ~black_cells(dictionary, int(marker_id))
 
 
 @dataclass
@@ -108,28 +108,11 @@ class PrintedMarker:
         return out
 
 
-def _parse(entries: Any, origin: NDArray[np.float64], where: str) -> list[PrintedMarker]:
-    if not isinstance(entries, list):
-        raise InputError("markers must be a list", field=where, value=entries)
-    unit = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
-    out = []
-    for i, m in enumerate(entries):
-        f = f"{where}[{i}]"
-        try:
-            c = np.asarray(m["corners_mm"], dtype=np.float64)
-            name, mid = str(m["dictionary"]), m["id"]
-        except (KeyError, TypeError, ValueError):
-            raise InputError(
-                "a marker needs 'id', 'dictionary' and 'corners_mm' (4 corners [x, y])",
-                field=f,
-                value=m,
-            ) from None
-        if c.shape != (4, 2) or not np.all(np.isfinite(c)):
-            raise InputError("corners_mm must be 4 finite [x, y]", field=f, value=m["corners_mm"])
-        world = c + origin[None, :]
-        H = cv2.getPerspectiveTransform(world.astype(np.float32), unit.astype(np.float32))
-        out.append(PrintedMarker(int(mid), marker_cells(name, mid), world, H.astype(np.float64)))
-    return out
+def _printed(spec: Any, origin: NDArray[np.float64]) -> PrintedMarker:
+    unit = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]], np.float32)
+    world = np.asarray(spec.corners_mm, np.float64) + origin[None, :]
+    H = cv2.getPerspectiveTransform(world.astype(np.float32), unit).astype(np.float64)
+    return PrintedMarker(spec.id, marker_cells(spec.dictionary, spec.id), world, H)
 
 
 class MarkerLayer:
@@ -154,13 +137,11 @@ class MarkerLayer:
         ``chart_origin`` / ``target_origin`` are the world XY of the chart's and the target's
         (0, 0) corners (the target frame's origin is the card window's top-left corner).
         """
-        d = chart.to_dict()
-        found = _parse(d.get("markers") or [], np.asarray(chart_origin, float), "markers")
-        card = d.get("target_card")
-        if isinstance(card, dict):
-            found += _parse(
-                card.get("markers") or [], np.asarray(target_origin, float), "target_card.markers"
-            )
+        origin = {
+            "chart": np.asarray(chart_origin, float),
+            "target": np.asarray(target_origin, float),
+        }
+        found = [_printed(m, origin[m.surface]) for m in marker_layout(chart).markers]
         return cls(found) if found else None
 
     def albedo(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
