@@ -194,7 +194,8 @@ class ObservedErrors:
 
     Up to ``per_material`` interior texels per material are picked once (seeded, among the
     texels ``sv`` reconstructed), each with the metric over its own observed pairs
-    (:func:`~pocketrefl.validate.groundtruth.observed_directions`); :meth:`errors` then
+    (:func:`~pocketrefl.validate.groundtruth.observed_directions`, every ``frame_step``-th lit
+    frame); :meth:`errors` then
     evaluates any reconstruction on the same grid (e.g. every ablation of one capture) at those
     texels and returns the mean per material name.
     """
@@ -208,6 +209,7 @@ class ObservedErrors:
         per_material: int = 8,
         erode: int = 1,
         seed: int = 0,
+        frame_step: int = 1,
     ) -> None:
         from .groundtruth import ObservedGeometry
 
@@ -229,7 +231,9 @@ class ObservedErrors:
             for p in pick:
                 r, c = divmod(int(p), rx)
                 pt = ((c + 0.5) / rx * gt.size_mm[0], (r + 0.5) / ry * gt.size_mm[1])
-                metric = Metric(sv.chart, directions=geometry.at(pt), norms=norms)
+                metric = Metric(
+                    sv.chart, directions=geometry.at(pt, frame_step=frame_step), norms=norms
+                )
                 self.picks[m].append((int(p), metric))
 
     def errors(self, sv: SVBRDF) -> dict[str, float]:

@@ -146,12 +146,17 @@ class ObservedGeometry:
             np.asarray(size, float),
         )
 
-    def at(self, point_mm, *, samples: int = 9):
-        """(wi, wo), (F · samples, 3): every lit frame's ``samples`` points along the tube."""
+    def at(self, point_mm, *, samples: int = 9, frame_step: int = 1):
+        """(wi, wo), (F · samples, 3): every lit frame's ``samples`` points along the tube.
+
+        ``frame_step`` > 1 keeps every ``frame_step``-th lit frame only (the light moves a few
+        millimetres per frame, so the directions of neighbouring frames nearly coincide).
+        """
         p = np.array([point_mm[0] - self.size_mm[0] / 2, point_mm[1] - self.size_mm[1] / 2, 0.0])
         wo = (self.eye_mm - p) / np.linalg.norm(self.eye_mm - p)
         u = (np.arange(samples) + 0.5) / samples
-        pts = self.p0[:, None] + u[None, :, None] * (self.p1 - self.p0)[:, None]
+        p0, p1 = self.p0[::frame_step], self.p1[::frame_step]
+        pts = p0[:, None] + u[None, :, None] * (p1 - p0)[:, None]
         d = (pts - p).reshape(-1, 3)
         wi = d / np.linalg.norm(d, axis=1, keepdims=True)
         return wi, np.broadcast_to(wo, wi.shape).copy()

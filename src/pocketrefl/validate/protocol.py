@@ -55,6 +55,8 @@ __all__ = [
 
 #: The paper's figures (Ren et al. 2011, §8): average and worst RMS error over the 100 materials.
 PAPER = {"average": 0.08, "worst": 0.16}
+#: Every 3rd lit frame's directions for the observed-direction errors (see ObservedGeometry.at).
+OBSERVED_STEP = 3
 PARTS = ("main", "ablations", "locality", "robustness", "holdout")
 FORMAT = "pocketrefl-validation/1"
 
@@ -344,7 +346,7 @@ def run_validation(
             t0 = time.perf_counter()
             r = reconstruct(cap, None, resolution=s.resolution, progress=progress, **VARIANTS[v])
             timings.stages[f"{case.name}: {v}"] = time.perf_counter() - t0
-            observed = observed or ObservedErrors(r.svbrdf, gt, cap)
+            observed = observed or ObservedErrors(r.svbrdf, gt, cap, frame_step=OBSERVED_STEP)
             ev = evaluate(r.svbrdf, gt, observed, names, span)
             ev["seconds"] = time.perf_counter() - t0
             entry["variants"][v] = ev
