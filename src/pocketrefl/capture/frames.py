@@ -13,7 +13,8 @@
   rotation (the stream's display-matrix side data, or a legacy ``rotate`` tag) is applied, so
   frames come upright as a player shows them. Frames are numbered in the order the decoder
   gives them, whatever their timestamps (variable frame rate is fine), and counted by demuxing
-  the whole file (a header's frame count is not trusted).
+  the whole file (a header's frame count is not trusted; one promising more frames than the
+  file holds means it was truncated: an error).
 
 Iterating yields ``(index, rgb)`` with ``rgb`` an ``(H, W, 3)`` uint8 or uint16 array of *code
 values* (sRGB or whatever the camera wrote; not linear). Only one frame is held at a time.
@@ -326,6 +327,7 @@ class VideoFrames(FrameSource):
                 s = c.streams.video[0]
                 first = next(iter(c.decode(s)), None)
                 legacy = s.metadata.get("rotate")
+                promised = int(s.frames or 0)
             with av.open(self.path) as c:  # count by demuxing: headers may lie (VFR, edits)
                 s = c.streams.video[0]
                 n = sum(1 for p in c.demux(s) if p.size)
@@ -342,6 +344,12 @@ class VideoFrames(FrameSource):
                 "the video has no decodable frame",
                 file=self.path,
                 hint="The file may be truncated or empty; re-export it",
+            )
+        if promised > n:  # the index lists frames the file no longer holds
+            raise InputError(
+                f"the video stops early: {n} frames decoded, {promised} expected",
+                file=self.path,
+                hint="The file may be truncated; re-export it",
             )
         fmt = first.format
         self.bits = max((comp.bits for comp in fmt.components), default=8)
