@@ -311,6 +311,11 @@ def capture_from_video(video: str | os.PathLike[str], chart: Any = None) -> tupl
     return cap, ch
 
 
+def _finite(d: dict[str, float]) -> dict[str, float | None]:
+    """Values rounded to 3 decimals, NaN as None (JSON has no NaN)."""
+    return {k: round(v, 3) if np.isfinite(v) else None for k, v in d.items()}
+
+
 def _chart_path(chart: Any) -> Path | None:
     return None if getattr(chart, "path", None) is None else Path(chart.path).resolve()
 
@@ -434,7 +439,7 @@ def resolve_capture(
         "found": fit.found,
         "missing": fit.missing,
         "rejected": fit.rejected,
-        "residual_px": {k: round(v, 3) for k, v in fit.residual_px.items()},
+        "residual_px": _finite(fit.residual_px),
         "frames_examined": len(fit.frames),
         "mirrored": fit.mirrored,
     }

@@ -357,6 +357,7 @@ def inspect_capture(
     """
     from ..chart.spec import load_chart
     from .autodetect import (
+        _finite,
         _is_video,
         capture_from_video,
         find_light_off,
@@ -390,7 +391,7 @@ def inspect_capture(
             "found": fit.found,
             "missing": fit.missing,
             "rejected": fit.rejected,
-            "residual_px": fit.residual_px,
+            "residual_px": _finite(fit.residual_px),
             "max_drift_px": float(np.nanmax(fit.drift_px))
             if np.isfinite(fit.drift_px).any()
             else None,
