@@ -98,7 +98,7 @@ def _child_workload(args) -> dict:
         "tiles": int(result.diagnostics.get("tiles", 1)),
         "reference": result.reference,
     }
-    if args.kernels:
+    if args.kernels and "calibrated" in result.diagnostics:  # in-memory runs keep them
         out["kernels"] = bench._kernels(
             result.diagnostics, args.pixels, args.scipy_pixels, args.repeat
         )
@@ -122,7 +122,10 @@ def _run_child(args, extra: list[str]) -> dict:
     cmd += ["--repeat", str(args.repeat)]
     if args.tile_size is not None:
         cmd += ["--tile-size", str(args.tile_size)]
-    p = subprocess.run(cmd + extra, check=True, capture_output=True, text=True)
+    p = subprocess.run(cmd + extra, capture_output=True, text=True)
+    if p.returncode:
+        sys.stderr.write(p.stderr)
+        raise SystemExit(f"child {extra} failed with exit status {p.returncode}")
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
@@ -158,9 +161,8 @@ def main(argv: list[str] | None = None) -> dict:
     t_all = time.perf_counter()
     decode = _run_child(args, ["--decode"])
     workloads, kernels = {}, None
-    for i, name in enumerate(names):
-        want_kernels = name == "256" or (i == len(names) - 1 and kernels is None)
-        w = _run_child(args, ["--child", name] + (["--kernels"] if want_kernels else []))
+    for name in names:
+        w = _run_child(args, ["--child", name] + (["--kernels"] if name == "256" else []))
         kernels = w.pop("kernels", kernels)
         rows, cols = w["resolution"]
         w["ratio_to_decode"] = w["total_s"] / decode["decode_s"]
