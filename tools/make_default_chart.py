@@ -20,20 +20,11 @@ from pathlib import Path
 from pocketrefl._shared.io import write_json_atomic
 from pocketrefl.brdf import load_database
 from pocketrefl.chart import chart_from_dict, save_chart
-from pocketrefl.chart.design import design_chart
+from pocketrefl.chart.design import DEFAULT_CHART_SETTINGS, design_chart
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "src" / "pocketrefl" / "data" / "default_chart.json"
-SETTINGS = {
-    "threshold": 0.0,
-    "max_tiles": 23,
-    "k": 8,
-    "graph_k": None,
-    "farthest": 12,
-    "resolution": "coarse",
-    "min_specular": 0.008,
-    "min_ratio": 0.05,
-}
+SETTINGS = DEFAULT_CHART_SETTINGS
 
 
 def main() -> None:

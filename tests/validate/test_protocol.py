@@ -168,3 +168,14 @@ def test_span_floor_in_gram_form_equals_scipy_nnls_on_the_weighted_samples():
     rho = brdf.eval(m.wi, m.wo) * sw
     res2 = [nnls(m.Phi * sw, rho[:, c])[1] ** 2 for c in range(3)]
     assert got == pytest.approx(np.sqrt(np.mean(res2)) / max_albedo(brdf), rel=1e-6)
+
+
+@pytest.mark.slow
+def test_holdout_chart_excludes_the_target_materials():
+    from pocketrefl.validate.protocol import holdout_chart
+
+    case = next(c for c in plan(False, ["holdout"]) if c.part == "holdout")
+    chart = holdout_chart(case.materials)
+    assert len(chart.specular) == 23
+    assert not set(chart.names) & set(case.materials)
+    assert len(set(load_chart().names) & set(case.materials)) > 0  # the default chart has some

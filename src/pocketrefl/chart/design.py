@@ -325,6 +325,20 @@ def select_representatives(
 #: Thresholds of the count-vs-threshold table of a design report.
 THRESHOLDS = (0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1, 0.12, 0.15, 0.2)
 
+#: :func:`design_chart` settings of the shipped default chart (``tools/make_default_chart.py``,
+#: from the database's measured materials): direct Eq. 4 distances, 12 farthest points, then
+#: maximum error up to 23 references, among tiles with a usable specular part.
+DEFAULT_CHART_SETTINGS: dict[str, Any] = {
+    "threshold": 0.0,
+    "max_tiles": 23,
+    "k": 8,
+    "graph_k": None,
+    "farthest": 12,
+    "resolution": "coarse",
+    "min_specular": 0.008,
+    "min_ratio": 0.05,
+}
+
 
 def read_members(
     database: str | os.PathLike[str] | None = None,

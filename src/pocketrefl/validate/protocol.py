@@ -162,10 +162,16 @@ def plan(quick: bool = False, parts: Sequence[str] = PARTS) -> list[Case]:
 
 
 def holdout_chart(exclude: Sequence[str]):
-    """A chart designed like the default one from the database without ``exclude``."""
-    from ..chart.design import design_default_like
+    """A chart designed like the default one, from the database's measured materials but
+    ``exclude`` (the hold-out target's materials)."""
+    from ..brdf import load_database
+    from ..chart import chart_from_dict
+    from ..chart.design import DEFAULT_CHART_SETTINGS, design_chart
 
-    return design_default_like(exclude=list(exclude))
+    skip = set(exclude)
+    pool = [m for m in load_database(measured=True) if m.name not in skip]
+    chart, _ = design_chart(pool, name="holdout", **DEFAULT_CHART_SETTINGS)
+    return chart_from_dict(chart)
 
 
 def _grid(n: int) -> tuple[int, int]:
