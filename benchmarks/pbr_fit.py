@@ -126,7 +126,8 @@ def main() -> None:
     t, c = time.perf_counter(), _cpu()
     fit = fit_pbr(sv)
     res["fit_256"] = {"seconds": time.perf_counter() - t, "cpu_seconds": _cpu() - c, **fit.info,
-                      "fit_error_theta80": _stats(fit.fit_error)}  # fmt: skip
+                      "fit_error_theta80": _stats(fit.fit_error), "ior": fit.ior,
+                      "metallic_fraction": float(np.mean(fit.metallic > 0.5))}  # fmt: skip
     whole = fit_pbr(sv, max_angle_deg=None)
     res["fit_256"]["fit_error_whole"] = _stats(whole.fit_error)
     res["materials"] = _against_truth(cap, sv, fit)
@@ -139,7 +140,8 @@ def main() -> None:
     f = res["fit_256"]
     print(f"glTF fit of a {sv.resolution[0]}x{sv.resolution[1]} reconstruction "
           f"({f['clusters']} lobe clusters): {f['seconds']:.1f} s wall, "
-          f"{f['cpu_seconds']:.1f} s CPU")  # fmt: skip
+          f"{f['cpu_seconds']:.1f} s CPU; IOR {f['ior']:.3f}, "
+          f"{100 * f['metallic_fraction']:.0f} % of the texels metallic > 0.5")  # fmt: skip
     for key, label in (("fit_error_theta80", "θ ≤ 80°"), ("fit_error_whole", "whole")):
         s = f[key]
         print(f"  fit error vs the SVBRDF, {label:8s}: mean {100 * s['mean']:.1f} %, "

@@ -52,8 +52,8 @@ __all__ = ["PBRFit", "fit_pbr", "gltf_brdf", "ior_to_f0", "f0_to_ior", "ROUGHNES
 ROUGHNESS_RANGE = (0.06, 1.0)
 N_NODES = 256
 WEIGHT_STEP = 1024  # lobe weights are rounded to 1/WEIGHT_STEP to form clusters
-# the largest dielectric f0 fitted, 0.18 (IOR 2.45, diamond's): glTF dielectrics reflect
-# 2-8 % at normal incidence; a texel that reflects more is fitted as (partly) metal
+# the largest dielectric f0 fitted, 0.18 (IOR 2.47, above diamond's 2.42): glTF dielectrics
+# reflect 2-8 % at normal incidence; a texel that reflects more is fitted as (partly) metal
 DIELECTRIC_F0_MAX = 0.18
 _ITERATIONS = 20
 _CHUNK = 4096  # clusters per kernel call (bounds the lobe tables' memory)
@@ -117,7 +117,7 @@ class PBRFit:
         KHR_materials_specular ``specularColor`` (linear RGB, in [0, 1]; the factor is 1).
     ior : float
         KHR_materials_ior ``ior``: one scalar per material (glTF has no IOR texture), in
-        [1.5, 2.45]: the smallest whose f0 = ((ior − 1)/(ior + 1))² holds the largest fitted
+        [1.5, 2.47]: the smallest whose f0 = ((ior − 1)/(ior + 1))² holds the largest fitted
         dielectric f0 (≤ ``DIELECTRIC_F0_MAX``), so that specularColor = f0 / f0(ior) ≤ 1.
     fit_error : (Ry, Rx) float32
         Relative Ngan-style error of the glTF BRDF against the SVBRDF over the hemisphere
