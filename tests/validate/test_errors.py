@@ -19,9 +19,15 @@ def _svbrdf(chart, seed=0):
     idx = np.stack([rng.choice(J, k, replace=False) for _ in range(ry * rx)]).reshape(ry, rx, k)
     w = rng.random((ry, rx, k))
     w /= w.sum(axis=2, keepdims=True)
-    return SVBRDF(np.array([100.0, 100.0]), rng.random((ry, rx, 3)).astype(np.float32) * 0.3,
-                  rng.random((ry, rx, 3)).astype(np.float32) * 0.05, idx.astype(np.int16),
-                  w.astype(np.float32), np.zeros((ry, rx), np.float32), chart)
+    return SVBRDF(
+        np.array([100.0, 100.0]),
+        rng.random((ry, rx, 3)).astype(np.float32) * 0.3,
+        rng.random((ry, rx, 3)).astype(np.float32) * 0.05,
+        idx.astype(np.int16),
+        w.astype(np.float32),
+        np.zeros((ry, rx), np.float32),
+        chart,
+    )
 
 
 def test_texel_error_equals_direct_integral():
@@ -30,8 +36,9 @@ def test_texel_error_equals_direct_integral():
     mats = [get_material("blue-acrylic"), get_material("brass")]
     index = np.zeros((4, 4), np.int64)
     index[:, 2:] = 1
-    gt = GroundTruth([m.name for m in mats], [m.brdf() for m in mats], index,
-                     np.array([100.0, 100.0]))
+    gt = GroundTruth(
+        [m.name for m in mats], [m.brdf() for m in mats], index, np.array([100.0, 100.0])
+    )
     err, idx = texel_errors(sv, gt, erode=0)
     for r, c in ((0, 0), (3, 3), (1, 2)):
         direct = ngan_error(gt.brdfs[idx[r, c]], sv.texel_brdf(r, c))
@@ -47,12 +54,16 @@ def test_perfect_reconstruction_of_a_chart_material_has_zero_error():
     tile = chart.specular[j]
     sp = split(tile.brdf)
     ry = rx = 3
-    sv = SVBRDF(np.array([100.0, 100.0]), np.tile(sp.d.astype(np.float32), (ry, rx, 1)),
-                np.tile(sp.s.astype(np.float32), (ry, rx, 1)),
-                np.full((ry, rx, 1), j, np.int16), np.ones((ry, rx, 1), np.float32),
-                np.zeros((ry, rx), np.float32), chart)
-    gt = GroundTruth([tile.name], [tile.brdf], np.zeros((3, 3), np.int64),
-                     np.array([100.0, 100.0]))
+    sv = SVBRDF(
+        np.array([100.0, 100.0]),
+        np.tile(sp.d.astype(np.float32), (ry, rx, 1)),
+        np.tile(sp.s.astype(np.float32), (ry, rx, 1)),
+        np.full((ry, rx, 1), j, np.int16),
+        np.ones((ry, rx, 1), np.float32),
+        np.zeros((ry, rx), np.float32),
+        chart,
+    )
+    gt = GroundTruth([tile.name], [tile.brdf], np.zeros((3, 3), np.int64), np.array([100.0, 100.0]))
     errs = material_errors(sv, gt, erode=0)
     # the split shares one lobe across channels: exact for a grey specular tile, else small
     assert errs[0].mean < 0.02

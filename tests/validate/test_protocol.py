@@ -113,6 +113,8 @@ def test_quick_validation_writes_its_json_and_pictures(tmp_path):
     # the chart cannot do better than its span: no material beats its floor
     for m in mats.values():
         assert m["whole"] >= m["span_floor"] * (1 - 1e-6)
+    sm = quick["paper"]["summary"]
+    assert sm["observed"]["average"] >= sm["span_floor_observed"]["average"]
     assert (out / "fig8.png").stat().st_size > 10_000
     assert (out / "worst.png").stat().st_size > 10_000
     # a rerun reuses the cached capture

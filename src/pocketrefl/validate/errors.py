@@ -236,6 +236,28 @@ class ObservedErrors:
                 )
                 self.picks[m].append((int(p), metric))
 
+    def floors(self) -> dict[str, float]:
+        """The chart's span floor over each material's observed pairs (mean over its texels).
+
+        The error of the best non-negative combination of all the chart's references, per
+        channel, fitted over the texel's own observed pairs: a floor that no reconstruction
+        from this chart can beat on what the capture saw. A material far above it is limited
+        by the capture (clipping, locality, alignment), not by the chart.
+        """
+        from ..reconstruct.nnls import nnls_gram
+
+        out = {}
+        for m, picks in self.picks.items():
+            brdf = self.gt.brdfs[m]
+            errs = []
+            for _, metric in picks:
+                metric.errors(brdf, np.zeros((1, 3, metric.Q.shape[0])))  # fills the terms
+                _, qc, tc, a_max = metric._terms[id(brdf)]
+                res = [nnls_gram(metric.Q, qc[:, c], float(tc[c]))[1] for c in range(3)]
+                errs.append(np.sqrt(max(np.mean(res), 0.0) / metric.D) / a_max)
+            out[self.gt.names[m]] = float(np.mean(errs))
+        return out
+
     def errors(self, sv: SVBRDF) -> dict[str, float]:
         """Mean observed-direction error of each material of ``sv`` (same grid and chart)."""
         if sv.resolution != self.resolution:

@@ -52,8 +52,8 @@ def fig8(result: dict[str, Any], path: str | os.PathLike[str]) -> Path:
                 x = np.linspace(0, len(e) - 1, len(ev)) if len(ev) != len(e) else np.arange(len(e))
                 label = vname if cname == main_name else (case.get("label") or cname)
                 ax.plot(x, ev, lw=1.2, label=label)
-        if key == "whole":
-            floor = 100 * _sorted(base, "span_floor")
+        floor = 100 * _sorted(base, {"whole": "span_floor", "observed": "span_floor_observed"}[key])
+        if floor.size:
             ax.plot(np.arange(len(floor)), floor, "k-", lw=1.5, label="chart span floor")
         for name, val, ls in (("paper average", 8, "--"), ("paper worst", 16, ":")):
             ax.axhline(val, color="k", ls=ls, lw=0.8, label=name)

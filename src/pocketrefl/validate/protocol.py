@@ -238,10 +238,14 @@ def _lum(rgb: np.ndarray) -> float:
     return float(np.asarray(rgb, float) @ np.array([0.2126, 0.7152, 0.0722]))
 
 
-def evaluate(sv, gt, observed, chart_names: set[str], span: dict[str, float]) -> dict[str, Any]:
+def evaluate(
+    sv, gt, observed, chart_names: set[str], span: dict[str, float], span_observed: dict
+) -> dict[str, Any]:
     """Every material's errors (whole hemisphere, θ ≤ 80°, observed) and their summary.
 
-    ``span`` is the chart's span floor of each material (:func:`~.errors.span_errors`).
+    ``span`` / ``span_observed`` are the chart's span floors of each material over the whole
+    hemisphere and over the observed pairs (:func:`~.errors.span_errors`,
+    :meth:`~.errors.ObservedErrors.floors`).
     """
     from .errors import material_errors
 
@@ -256,6 +260,7 @@ def evaluate(sv, gt, observed, chart_names: set[str], span: dict[str, float]) ->
             "theta80": e80.get(e.name),
             "observed": obs.get(e.name),
             "span_floor": span.get(e.name),
+            "span_floor_observed": span_observed.get(e.name),
             "on_chart": e.name in chart_names,
             "texels": e.texels,
             "diffuse_true": e.diffuse_true.tolist(),
@@ -278,7 +283,7 @@ def summarize(per: dict[str, dict[str, Any]]) -> dict[str, Any]:
         return {"average": float(v.mean()), "worst": float(v.max()), "n": int(v.size)}
 
     names = list(per)
-    keys = ("whole", "theta80", "observed", "span_floor")
+    keys = ("whole", "theta80", "observed", "span_floor", "span_floor_observed")
     out: dict[str, Any] = {key: stats(names, key) for key in keys}
     for group, sel in (
         ("on_chart", [n for n in names if per[n]["on_chart"]]),
@@ -352,8 +357,10 @@ def run_validation(
             t0 = time.perf_counter()
             r = reconstruct(cap, None, resolution=s.resolution, progress=progress, **VARIANTS[v])
             timings.stages[f"{case.name}: {v}"] = time.perf_counter() - t0
-            observed = observed or ObservedErrors(r.svbrdf, gt, cap, frame_step=OBSERVED_STEP)
-            ev = evaluate(r.svbrdf, gt, observed, names, span)
+            if observed is None:
+                observed = ObservedErrors(r.svbrdf, gt, cap, frame_step=OBSERVED_STEP)
+                span_observed = observed.floors()
+            ev = evaluate(r.svbrdf, gt, observed, names, span, span_observed)
             ev["seconds"] = time.perf_counter() - t0
             entry["variants"][v] = ev
             sm = ev["summary"]
