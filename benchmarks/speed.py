@@ -8,7 +8,7 @@
 2. Workloads (``--workloads``, default ``256,512,full``; ``--quick``: ``256,512``): the target
    reconstructed at 256 x 256, 512 x 512 and full-frame 1280 x 720 texels
    (``reconstruct(capture, None, resolution=..., progress=False)``, default tiling: in memory
-   when the samples fit in 1 GiB, else tiles of 128 through the disk store), **each in its own
+   when the samples fit in 800 MiB, else tiles of 128 through the disk store), **each in its own
    child process** after a JIT warm-up, so each peak memory is that workload's alone: the
    process's resident-set high-water mark (VmHWM after a reset, cross-checked by a 10 ms
    VmRSS sampler; benchmarks/pipeline.py's helpers). Per stage: seconds and pixels per second.

@@ -344,7 +344,7 @@ def reconstruct(
     tile_size, workers, scheduler, resume
         Tiled run (:mod:`pocketrefl.scale`, docs/scale.md; the maps are bit for bit those of
         the in-memory run): tiles of ``tile_size`` texels (a multiple of 8); default: tiles of
-        128 only when the samples would not fit in 1 GiB (or with ``workers``/``scheduler``).
+        128 only when the samples would not fit in 800 MiB (or with ``workers``/``scheduler``).
         ``workers``: a local Dask cluster of that many worker processes; ``scheduler``: the
         address of a ``dask.distributed`` scheduler. A tiled run with ``out`` keeps its work
         beside it and, with ``resume``, a rerun with the same arguments finishes what is left.

@@ -160,3 +160,16 @@ def test_killed_process_resumes_to_the_same_result(res, scale_capture, in_memory
     again = reconstruct(scale_capture, out, resolution=res, tile_size=8, progress=False)
     assert again.diagnostics["tiles_run"] == again.diagnostics["tiles"] - done
     assert_same_maps(in_memory, again)
+
+
+def test_default_tiling_follows_the_sample_size(scale_capture):
+    from pocketrefl.capture.spec import load_capture
+
+    cap = load_capture(scale_capture)
+    frames = 121  # 120 pass frames and the light-off frame
+    assert run.choose_tile_size(cap, (33, 42), None) is None  # 2 MB of samples: in memory
+    side = int(np.ceil(np.sqrt(run.IN_MEMORY_BYTES / (13 * frames)))) + 1
+    assert run.choose_tile_size(cap, (side, side), None) == 128
+    assert run.choose_tile_size(cap, (side - 2, side - 2), None) is None
+    assert run.choose_tile_size(cap, (33, 42), None, workers=2) == 128
+    assert run.choose_tile_size(cap, (33, 42), 64) == 64

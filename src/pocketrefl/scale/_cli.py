@@ -20,7 +20,7 @@ def scale_options(fn):
             type=int,
             default=None,
             help="Process the map in tiles of this many texels (a multiple of 8; default: "
-            "tiles of 128 when the samples would not fit in 1 GiB). Same maps either way.",
+            "tiles of 128 when the samples would not fit in 800 MiB). Same maps either way.",
         ),
         click.option(
             "--workers",

@@ -323,8 +323,9 @@ def solve_tiled(
     return sol, diag, meta, work
 
 
-#: Largest sample array (``P * T * 13`` bytes: float32 RGB and a flag) kept in memory whole.
-IN_MEMORY_BYTES = 1 << 30
+#: Largest sample array (``P * T * 13`` bytes: float32 RGB and a flag) kept in memory whole:
+#: 256 x 256 x 900 (731 MiB, peak 2.4 GB) still is; the in-memory peak is ~3.2 x this.
+IN_MEMORY_BYTES = 800 * 2**20
 
 
 def choose_tile_size(
