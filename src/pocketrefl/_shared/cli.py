@@ -31,7 +31,10 @@ def friendly(fn):
             console.print(f"[bold red]error:[/] {escape(str(e))}", soft_wrap=True)
             sys.exit(e.exit_code)
         except KeyboardInterrupt:
-            console.print("[bold red]interrupted[/]: no partial output was left behind")
+            console.print(
+                "[bold red]interrupted[/]: no partial output was left behind (a tiled "
+                "reconstruction keeps its finished tiles: run the same command to resume)"
+            )
             sys.exit(130)
 
     return wrapper
