@@ -20,6 +20,7 @@ def test_full_plan_covers_every_part_once():
     assert [c.name for c in cases][0] == "main"
     # ablations are main's variants; the sweeps share one baseline capture
     assert {c.part for c in cases} == (set(PARTS) - {"ablations"}) | {"sweep"}
+    assert {c.chart for c in cases} == {"default", "holdout", "designed"}
     assert len(cases[0].materials) >= 100  # the paper's protocol: the whole database
     assert {"paper", "no DTW", "k=1", "k=12", "no repair"} <= set(cases[0].variants)
     assert len({c.name for c in cases}) == len(cases)

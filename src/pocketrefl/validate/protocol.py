@@ -22,6 +22,9 @@ reconstruction of a case with one switch changed):
     frames (900, 450, 225).
 ``holdout``
     The sweep target with a chart designed from the database without the target's materials.
+``designed``
+    The sweep target with the chart ``pocketrefl chart design`` makes from the whole database
+    at its default 5 % threshold (more references than the default chart's 23).
 
 Captures are cached under ``OUT/captures/<case>/`` (an interrupted run resumes there).
 """
@@ -57,7 +60,7 @@ __all__ = [
 PAPER = {"average": 0.08, "worst": 0.16}
 #: Every 3rd lit frame's directions for the observed-direction errors (see ObservedGeometry.at).
 OBSERVED_STEP = 3
-PARTS = ("main", "ablations", "locality", "robustness", "holdout")
+PARTS = ("main", "ablations", "locality", "robustness", "holdout", "designed")
 FORMAT = "pocketrefl-validation/1"
 
 
@@ -98,7 +101,7 @@ class Case:
     setup: Setup
     materials: list[str]
     variants: list[str] = field(default_factory=lambda: ["paper"])
-    chart: str = "default"  # "default" or "holdout"
+    chart: str = "default"  # "default", "holdout" or "designed"
     label: str = ""
 
 
@@ -135,7 +138,7 @@ def plan(quick: bool = False, parts: Sequence[str] = PARTS) -> list[Case]:
             return
         cases.append(Case(name, part, s, mats, ["paper"], label=label))
 
-    if {"locality", "robustness", "holdout"} & set(parts):
+    if {"locality", "robustness", "holdout", "designed"} & set(parts):
         add("sweep", "sweep baseline")
     if "locality" in parts:
         for mm in (50.0, 200.0):
@@ -155,6 +158,9 @@ def plan(quick: bool = False, parts: Sequence[str] = PARTS) -> list[Case]:
         cases.append(
             Case("holdout", "holdout", sweep, mats, ["paper"], "holdout", "hold-out chart")
         )
+    if "designed" in parts:
+        label = "chart designed at 5 %"
+        cases.append(Case("designed", "designed", sweep, mats, ["paper"], "designed", label))
     return cases
 
 
@@ -171,6 +177,16 @@ def holdout_chart(exclude: Sequence[str]):
     skip = set(exclude)
     pool = [m for m in load_database(measured=True) if m.name not in skip]
     chart, _ = design_chart(pool, name="holdout", **DEFAULT_CHART_SETTINGS)
+    return chart_from_dict(chart)
+
+
+def designed_chart():
+    """The chart ``pocketrefl chart design`` makes from the whole database (threshold 5 %)."""
+    from ..brdf import load_database
+    from ..chart import chart_from_dict
+    from ..chart.design import design_chart
+
+    chart, _ = design_chart(load_database(), name="designed-5pct")
     return chart_from_dict(chart)
 
 
@@ -199,7 +215,12 @@ def simulate_case(case: Case, folder: Path, *, progress: bool = True) -> Path:
     mats = [get_material(n) for n in case.materials]
     cols, rows = _grid(len(mats))
     target = grid_target(mats, cols, rows, size_mm=(s.target_mm, s.target_mm))
-    chart = holdout_chart(case.materials) if case.chart == "holdout" else load_chart()
+    if case.chart == "holdout":
+        chart = holdout_chart(case.materials)
+    elif case.chart == "designed":
+        chart = designed_chart()
+    else:
+        chart = load_chart()
     scene = Scene(target, chart)
     camera = default_camera(
         scene, s.width, s.height, distance_y=400.0 * s.distance, height_mm=500.0 * s.distance
