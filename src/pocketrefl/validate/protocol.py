@@ -195,6 +195,18 @@ def _grid(n: int) -> tuple[int, int]:
     return cols, math.ceil(n / cols)
 
 
+def _stamp(case: Case) -> dict[str, Any]:
+    return {"setup": asdict(case.setup), "materials": case.materials, "chart": case.chart}
+
+
+def is_cached(case: Case, folder: Path) -> bool:
+    """Whether ``folder`` holds a complete simulation of ``case``."""
+    meta = folder / "validation-case.json"
+    if not ((folder / "capture.json").exists() and meta.exists()):
+        return False
+    return json.loads(meta.read_text()) == _stamp(case)
+
+
 def simulate_case(case: Case, folder: Path, *, progress: bool = True) -> Path:
     """Simulate ``case`` into ``folder`` (reused when it holds the same case)."""
     from ..brdf import get_material
@@ -207,11 +219,8 @@ def simulate_case(case: Case, folder: Path, *, progress: bool = True) -> Path:
     from ..simulate.targets import grid_target
 
     s = case.setup
-    stamp = {"setup": asdict(s), "materials": case.materials, "chart": case.chart}
-    meta = folder / "validation-case.json"
-    if (folder / "capture.json").exists() and meta.exists():
-        if json.loads(meta.read_text()) == stamp:
-            return folder
+    if is_cached(case, folder):
+        return folder
     mats = [get_material(n) for n in case.materials]
     cols, rows = _grid(len(mats))
     target = grid_target(mats, cols, rows, size_mm=(s.target_mm, s.target_mm))
@@ -248,7 +257,7 @@ def simulate_case(case: Case, folder: Path, *, progress: bool = True) -> Path:
         sensor=sensor,
         progress=progress,
     )
-    write_json_atomic(meta, stamp)
+    write_json_atomic(folder / "validation-case.json", _stamp(case))
     return folder
 
 
@@ -360,8 +369,12 @@ def run_validation(
             f"{s.width}x{s.height}x{s.frames}, {len(case.materials)} materials, "
             f"variants: {', '.join(case.variants)}"
         )
-        with timings.stage(f"{case.name}: simulate", s.frames, "frames"):
-            cap = simulate_case(case, out / "captures" / case.name, progress=progress)
+        cap = out / "captures" / case.name
+        if is_cached(case, cap):
+            console.print(f"  capture reused from {cap}")
+        else:
+            with timings.stage(f"{case.name}: simulate", s.frames, "frames"):
+                simulate_case(case, cap, progress=progress)
         gt = load_ground_truth(cap)
         chart = load_chart(cap / "chart.json")
         names = set(chart.names)
