@@ -58,6 +58,7 @@ def fig8(result: dict[str, Any], path: str | os.PathLike[str]) -> Path:
         for name, val, ls in (("paper average", 8, "--"), ("paper worst", 16, ":")):
             ax.axhline(val, color="k", ls=ls, lw=0.8, label=name)
         ax.set_yscale("log")
+        ax.set_ylim(bottom=0.1)  # on-chart materials' floors reach 1e-6 %: not worth the axis
         ax.set_xlabel("materials, sorted by increasing error (sweep cases stretched to fit)")
         ax.set_ylabel("RMS error (%)")
         ax.set_title(title, loc="left")
