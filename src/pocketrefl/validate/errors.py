@@ -106,15 +106,32 @@ class Metric:
         self.Q = self.Phi.T @ (self.Phi * self.W[:, None])
         self._terms: dict[int, tuple] = {}
 
-    def errors(self, brdf, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Errors of coefficient vectors x (S, 3, J+1) against ``brdf``: (S,)."""
+    def terms(self, brdf) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+        """q_c = Φᵀ W ρ_c (J+1, 3), t_c = Σ W ρ_c² (3,) and A_max of a reference BRDF.
+
+        Kept per reference (the BRDF object itself is held, so its id stays unique).
+        """
         key = id(brdf)
-        if key not in self._terms:  # the reference's terms, kept for the next estimate
+        if key not in self._terms:
             rho = brdf.eval(self.wi, self.wo)  # (N, 3)
             qc = self.Phi.T @ (rho * self.W[:, None])  # (J+1, 3)
             tc = np.sum(rho**2 * self.W[:, None], axis=0)  # (3,)
             self._terms[key] = (brdf, qc, tc, max_albedo(brdf))
         _, qc, tc, a_max = self._terms[key]
+        return qc, tc, a_max
+
+    def floor(self, brdf) -> float:
+        """Error of the best non-negative combination of the basis, per channel, for ``brdf``:
+        min_x ≥ 0 of xᵀQx − 2xᵀq_c + t_c, in Gram form (no estimate can do better)."""
+        from ..reconstruct.nnls import nnls_gram
+
+        qc, tc, a_max = self.terms(brdf)
+        res2 = [nnls_gram(self.Q, qc[:, c], float(tc[c]))[1] for c in range(3)]
+        return float(np.sqrt(max(np.mean(res2), 0.0) / self.D) / a_max)
+
+    def errors(self, brdf, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Errors of coefficient vectors x (S, 3, J+1) against ``brdf``: (S,)."""
+        qc, tc, a_max = self.terms(brdf)
         quad = np.einsum("sck,kl,scl->sc", x, self.Q, x)
         lin = np.einsum("sck,kc->sc", x, qc)
         e2 = np.maximum((quad - 2 * lin + tc[None, :]).mean(axis=1) / self.D, 0.0)
@@ -129,17 +146,8 @@ def span_errors(chart, brdfs: dict[str, object], *, max_angle_deg: float | None 
     error of any reconstruction from that chart, whatever the capture observed. ``brdfs`` maps
     names to BRDFs; returns name → error.
     """
-    from ..reconstruct.nnls import nnls_gram
-
     m = Metric(chart, max_angle_deg=max_angle_deg)
-    out = {}
-    for name, brdf in brdfs.items():  # min_x ≥ 0 of xᵀQx − 2xᵀq_c + t_c, in Gram form
-        rho = brdf.eval(m.wi, m.wo)
-        q = m.Phi.T @ (rho * m.W[:, None])
-        t = np.sum(rho**2 * m.W[:, None], axis=0)
-        res2 = [nnls_gram(m.Q, q[:, c], float(t[c]))[1] for c in range(3)]
-        out[name] = float(np.sqrt(max(np.mean(res2), 0.0) / m.D) / max_albedo(brdf))
-    return out
+    return {name: m.floor(brdf) for name, brdf in brdfs.items()}
 
 
 def coefficients(sv: SVBRDF) -> NDArray[np.float64]:
@@ -244,19 +252,12 @@ class ObservedErrors:
         from this chart can beat on what the capture saw. A material far above it is limited
         by the capture (clipping, locality, alignment), not by the chart.
         """
-        from ..reconstruct.nnls import nnls_gram
-
-        out = {}
-        for m, picks in self.picks.items():
-            brdf = self.gt.brdfs[m]
-            errs = []
-            for _, metric in picks:
-                metric.errors(brdf, np.zeros((1, 3, metric.Q.shape[0])))  # fills the terms
-                _, qc, tc, a_max = metric._terms[id(brdf)]
-                res = [nnls_gram(metric.Q, qc[:, c], float(tc[c]))[1] for c in range(3)]
-                errs.append(np.sqrt(max(np.mean(res), 0.0) / metric.D) / a_max)
-            out[self.gt.names[m]] = float(np.mean(errs))
-        return out
+        return {
+            self.gt.names[m]: float(
+                np.mean([metric.floor(self.gt.brdfs[m]) for _, metric in picks])
+            )
+            for m, picks in self.picks.items()
+        }
 
     def errors(self, sv: SVBRDF) -> dict[str, float]:
         """Mean observed-direction error of each material of ``sv`` (same grid and chart)."""
