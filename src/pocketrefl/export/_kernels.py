@@ -29,7 +29,7 @@ import math
 import numpy as np
 
 from pocketrefl._shared.numba import njit, pjit, prange
-from pocketrefl.svbrdf._kernels import _to_frame
+from pocketrefl.svbrdf._kernels import bilinear_taps, texel_directions
 
 N_PARAMS = 9
 INV_PI = 1.0 / math.pi
@@ -153,32 +153,17 @@ def eval_pbr(params, normal, has_normal, uv, wi, wo):
         tmp = np.empty(3)
         li = np.empty(3)
         lo = np.empty(3)
-        fx = uv[q, 0] * nx_ - 0.5
-        fy = uv[q, 1] * ny_ - 0.5
-        x0 = int(math.floor(fx))
-        y0 = int(math.floor(fy))
-        ax = fx - x0
-        ay = fy - y0
-        for dy in range(2):
-            for dx in range(2):
-                w = (ax if dx else 1.0 - ax) * (ay if dy else 1.0 - ay)
-                if w <= 0.0:
-                    continue
-                x = min(max(x0 + dx, 0), nx_ - 1)
-                y = min(max(y0 + dy, 0), ny_ - 1)
-                if has_normal:
-                    nx, ny, nz = normal[y, x, 0], normal[y, x, 1], normal[y, x, 2]
-                    _to_frame(nx, ny, nz, wi[q, 0], wi[q, 1], wi[q, 2], li)
-                    _to_frame(nx, ny, nz, wo[q, 0], wo[q, 1], wo[q, 2], lo)
-                else:
-                    for c in range(3):
-                        li[c] = wi[q, c]
-                        lo[c] = wo[q, c]
-                if wi[q, 2] <= 0.0 or wo[q, 2] <= 0.0:
-                    continue
-                gltf_brdf(params[y, x], li[0], li[1], li[2], lo[0], lo[1], lo[2], tmp)
-                for c in range(3):
-                    res[q, c] += w * tmp[c]
+        xs = np.empty(4, np.int64)
+        ys = np.empty(4, np.int64)
+        ws = np.empty(4)
+        for t_ in range(bilinear_taps(uv[q, 0], uv[q, 1], nx_, ny_, xs, ys, ws)):
+            x, y, w = xs[t_], ys[t_], ws[t_]
+            texel_directions(normal, has_normal, y, x, wi, wo, q, li, lo)
+            if wi[q, 2] <= 0.0 or wo[q, 2] <= 0.0:
+                continue
+            gltf_brdf(params[y, x], li[0], li[1], li[2], lo[0], lo[1], lo[2], tmp)
+            for c in range(3):
+                res[q, c] += w * tmp[c]
     return res
 
 

@@ -40,6 +40,45 @@ def _to_frame(nx, ny, nz, vx, vy, vz, out):
     out[2] = vz * c + cz * sn
 
 
+@njit
+def bilinear_taps(u, v, nx_, ny_, xs, ys, ws):
+    """The texels (edge-clamped) blended bilinearly at ``(u, v)`` and their weights.
+
+    Fills ``xs``, ``ys``, ``ws`` (length 4) in (dy, dx) order with the taps of positive
+    weight; returns how many.
+    """
+    fx = u * nx_ - 0.5
+    fy = v * ny_ - 0.5
+    x0 = int(math.floor(fx))
+    y0 = int(math.floor(fy))
+    ax = fx - x0
+    ay = fy - y0
+    n = 0
+    for dy in range(2):
+        for dx in range(2):
+            w = (ax if dx else 1.0 - ax) * (ay if dy else 1.0 - ay)
+            if w <= 0.0:
+                continue
+            xs[n] = min(max(x0 + dx, 0), nx_ - 1)
+            ys[n] = min(max(y0 + dy, 0), ny_ - 1)
+            ws[n] = w
+            n += 1
+    return n
+
+
+@njit
+def texel_directions(normal, has_normal, y, x, wi, wo, q, li, lo):
+    """wi[q], wo[q] in texel (y, x)'s shading frame (its normal-map normal) -> li, lo."""
+    if has_normal:
+        nx, ny, nz = normal[y, x, 0], normal[y, x, 1], normal[y, x, 2]
+        _to_frame(nx, ny, nz, wi[q, 0], wi[q, 1], wi[q, 2], li)
+        _to_frame(nx, ny, nz, wo[q, 0], wo[q, 1], wo[q, 2], lo)
+    else:
+        for c in range(3):
+            li[c] = wi[q, c]
+            lo[c] = wo[q, c]
+
+
 @pjit
 def eval_svbrdf(
     diffuse, specular, lobe_index, lobe_weight, normal, has_normal, packed, lobe_norm, uv, wi, wo
@@ -53,54 +92,24 @@ def eval_svbrdf(
         tmp = np.empty(3)
         li = np.empty(3)
         lo = np.empty(3)
-        fx = uv[q, 0] * nx_ - 0.5
-        fy = uv[q, 1] * ny_ - 0.5
-        x0 = int(math.floor(fx))
-        y0 = int(math.floor(fy))
-        ax = fx - x0
-        ay = fy - y0
-        for dy in range(2):
-            for dx in range(2):
-                w = (ax if dx else 1.0 - ax) * (ay if dy else 1.0 - ay)
-                if w <= 0.0:
+        xs = np.empty(4, np.int64)
+        ys = np.empty(4, np.int64)
+        ws = np.empty(4)
+        for t_ in range(bilinear_taps(uv[q, 0], uv[q, 1], nx_, ny_, xs, ys, ws)):
+            x, y, w = xs[t_], ys[t_], ws[t_]
+            texel_directions(normal, has_normal, y, x, wi, wo, q, li, lo)
+            if li[2] <= 0.0 or lo[2] <= 0.0 or wi[q, 2] <= 0.0 or wo[q, 2] <= 0.0:
+                continue
+            lobe = 0.0
+            for j in range(k):
+                wj = lobe_weight[y, x, j]
+                if wj <= 0.0:
                     continue
-                x = min(max(x0 + dx, 0), nx_ - 1)
-                y = min(max(y0 + dy, 0), ny_ - 1)
-                if has_normal:
-                    _to_frame(
-                        normal[y, x, 0],
-                        normal[y, x, 1],
-                        normal[y, x, 2],
-                        wi[q, 0],
-                        wi[q, 1],
-                        wi[q, 2],
-                        li,
-                    )
-                    _to_frame(
-                        normal[y, x, 0],
-                        normal[y, x, 1],
-                        normal[y, x, 2],
-                        wo[q, 0],
-                        wo[q, 1],
-                        wo[q, 2],
-                        lo,
-                    )
-                else:
-                    for c in range(3):
-                        li[c] = wi[q, c]
-                        lo[c] = wo[q, c]
-                if li[2] <= 0.0 or lo[2] <= 0.0 or wi[q, 2] <= 0.0 or wo[q, 2] <= 0.0:
-                    continue
-                lobe = 0.0
-                for j in range(k):
-                    wj = lobe_weight[y, x, j]
-                    if wj <= 0.0:
-                        continue
-                    t = lobe_index[y, x, j]
-                    eval_packed(
-                        packed[t], li[0], li[1], li[2], lo[0], lo[1], lo[2], PART_SPECULAR, tmp
-                    )
-                    lobe += wj * (tmp[0] + tmp[1] + tmp[2]) / lobe_norm[t]
-                for c in range(3):
-                    res[q, c] += w * (diffuse[y, x, c] / math.pi + specular[y, x, c] * lobe)
+                t = lobe_index[y, x, j]
+                eval_packed(
+                    packed[t], li[0], li[1], li[2], lo[0], lo[1], lo[2], PART_SPECULAR, tmp
+                )
+                lobe += wj * (tmp[0] + tmp[1] + tmp[2]) / lobe_norm[t]
+            for c in range(3):
+                res[q, c] += w * (diffuse[y, x, c] / math.pi + specular[y, x, c] * lobe)
     return res
