@@ -15,17 +15,21 @@ from pocketrefl.capture.spec import load_capture
 from pocketrefl.cli import main
 
 
-def _scan(n=200):
+def _scan(n=200, rough=()):
     """Tiles on a 4 x 3 grid; pass 1 (frames 1-89) moves the highlights along y, a dark gap
-    (90-99), pass 2 (100-199) along x; frame 0 is the light-off frame."""
+    (90-99), pass 2 (100-199) along x; frame 0 is the light-off frame. The tiles in ``rough``
+    have a broad, faint lobe peaking at a frame unrelated to their place (a rough material)."""
     xs, ys = np.meshgrid([10.0, 30, 50, 70], [10.0, 25, 40])
     centres = np.c_[xs.ravel(), ys.ravel()]
     t = np.arange(n, dtype=float)
     lamb = np.where((t == 0) | ((t >= 90) & (t < 100)), 0.01, 0.5)
     tiles = [np.repeat(lamb[:, None], 3, axis=1)]
-    for x, y in centres[1:]:
+    for j, (x, y) in enumerate(centres[1:], start=1):
         peak = np.exp(-0.5 * ((t - (10 + 1.5 * y)) / 3) ** 2)  # pass 1: by y
         peak += np.exp(-0.5 * ((t - (105 + 1.0 * x)) / 3) ** 2)  # pass 2: by x
+        if j in rough:  # a faint broad lobe late in pass 1 and early in pass 2
+            peak = 0.3 * np.exp(-0.5 * ((t - 85) / 20) ** 2)
+            peak += 0.3 * np.exp(-0.5 * ((t - 100) / 20) ** 2)
         seq = lamb * (0.05 + 0.5 * peak)
         tiles.append(np.repeat(seq[:, None], 3, axis=1))
     tiles = np.array(tiles, np.float32)
@@ -50,6 +54,20 @@ def test_light_off_and_two_passes_from_the_tiles():
     got = [(p.first_frame, p.last_frame, p.light_motion) for p in passes]
     assert got == [(1, 89, "y"), (100, 199, "x")]
     assert passes[0].extra["motion_correlation"]["y"] > 0.9
+
+
+def test_rough_tiles_do_not_time_the_light():
+    """Broad lobes peak where their shape says, not where the light is: four of the eleven
+    specular tiles rough (their peaks all late in pass 1, early in pass 2, opposite to the
+    sharp tiles' trend) must not flip the axes."""
+    scan = _scan(rough=(1, 2, 9, 10))
+    off, dark = find_light_off(scan)
+    passes = infer_passes(scan, off, dark)
+    assert [p.light_motion for p in passes] == ["y", "x"]
+    for p in passes:
+        corr = p.extra["motion_correlation"]
+        other = "x" if p.light_motion == "y" else "y"
+        assert corr[p.light_motion] > abs(corr[other]) + 0.3, corr
 
 
 @pytest.fixture(scope="module")

@@ -81,3 +81,34 @@ def test_unknown_dictionary_and_id_are_input_errors():
         marker_cells("DICT_9X9_1", 0)
     with pytest.raises(InputError, match="not in DICT_4X4_50"):
         marker_cells("DICT_4X4_50", 50)
+
+
+def test_the_video_does_not_depend_on_the_core_count(marker_capture, tmp_path):
+    """x264's output depends on its thread count: the simulator fixes it, so one seed gives one
+    file on every machine (a CI machine with more cores once encoded another video)."""
+    import hashlib
+    import importlib.util
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "_conftest", Path(__file__).with_name("conftest.py")
+    )
+    conftest = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(conftest)
+
+    code = (
+        "import os, sys; os.sched_setaffinity(0, {min(os.sched_getaffinity(0))});"
+        "from pocketrefl.simulate import simulate_capture;"
+        "from pocketrefl.simulate.markers import example_layout;"
+        "from pocketrefl.simulate.scene import fallback_chart;"
+        "simulate_capture(sys.argv[1], chart=example_layout(fallback_chart(), size_mm=18.0),"
+        f" video=True, progress=False, **{conftest.MARKER_CAPTURE!r})"
+    )
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "one-core")], check=True)
+    digest = [
+        hashlib.sha256((d / "capture.mp4").read_bytes()).hexdigest()
+        for d in (marker_capture, tmp_path / "one-core")
+    ]
+    assert digest[0] == digest[1]

@@ -72,6 +72,8 @@ MIN_PASS_FRAMES = 10
 """A run of lit frames shorter than this is no pass (the light switching on or off)."""
 OFF_FACTOR = 1.5
 """Frames whose Lambertian tile is within this factor of the darkest are dark (light off)."""
+HIGHLIGHT_RATIO = 2.0
+"""A specular tile times the light only if its (Eq. 5) peak is this many times its median."""
 TARGET_GRID = 8
 """Patches per side of the coarse target grid :func:`scan_capture` keeps."""
 PATCH_PIXELS = 256
@@ -228,31 +230,54 @@ def find_light_off(scan: Scan) -> tuple[int, NDArray[np.bool_]]:
 def light_motion(scan: Scan, frames: NDArray[np.int64], off: int) -> tuple[str, dict[str, float]]:
     """``"x"`` or ``"y"``: the chart axis along which the highlights move in these frames.
 
-    Each specular tile with a clear highlight (peak over median > 1.3 of its sequence divided
-    by the Lambertian tile's, ambient removed: Eq. 5) gives its peak frame; the axis whose
-    tile-centre coordinate correlates best with the peak frames wins (``"y"`` on a tie or with
-    fewer than 3 such tiles). Returns the axis and the two correlations.
+    Each specular tile with a clear highlight (peak over median >= ``HIGHLIGHT_RATIO`` of its
+    sequence divided by the Lambertian tile's, ambient removed: Eq. 5) gives its highlight
+    time: the centroid of the contiguous frames around the peak that rise above half-way
+    between median and peak (sub-frame, and a clipped flat top counts by its middle). Rough
+    tiles, whose broad lobes peak anywhere, are left out; the others weigh by how far their
+    highlight stands out (the log of peak over median) over how long it lasts (the frames
+    above half-way: a broad highlight times the light loosely). The axis whose tile-centre coordinate
+    correlates best (weighted Pearson) with the highlight times wins (``"y"`` on a tie or with fewer
+    than 3 such tiles). Returns the axis and the two correlations.
     """
     lamb = scan.level()[frames] - scan.level()[off]
-    peaks, xy = [], []
+    times, weights, xy = [], [], []
     for j, role in enumerate(scan.roles):
         if role != "specular":
             continue
         with np.errstate(invalid="ignore", divide="ignore"):
             r = (scan.level(j)[frames] - scan.level(j)[off]) / lamb
         r = np.convolve(np.nan_to_num(r, nan=0.0), np.ones(5) / 5, mode="same")
-        med = float(np.median(r))
-        if med <= 0 or r.max() < 1.3 * med:
+        med, top = float(np.median(r)), float(r.max())
+        if med <= 0 or top < HIGHLIGHT_RATIO * med:
             continue
-        peaks.append(float(np.argmax(r)))
+        k = int(np.argmax(r))
+        above = r >= 0.5 * (med + top)
+        a, b = k, k
+        while a > 0 and above[a - 1]:
+            a -= 1
+        while b < r.size - 1 and above[b + 1]:
+            b += 1
+        w = r[a : b + 1] - 0.5 * (med + top)
+        times.append(float(np.sum(w * np.arange(a, b + 1)) / np.sum(w)) if w.sum() > 0 else k)
+        weights.append(np.log(top / med) / (b - a + 1))
         xy.append(scan.centres_mm[j])
     corr = {"x": 0.0, "y": 0.0}
-    if len(peaks) >= 3:
-        p, c = np.asarray(peaks), np.asarray(xy)
+    if len(times) >= 3:
+        p, wt, c = np.asarray(times), np.asarray(weights), np.asarray(xy)
         for k, axis in enumerate("xy"):
-            if np.std(c[:, k]) > 0 and np.std(p) > 0:
-                corr[axis] = float(np.corrcoef(p, c[:, k])[0, 1])
+            corr[axis] = _weighted_correlation(p, c[:, k], wt)
     return ("x" if abs(corr["x"]) > abs(corr["y"]) else "y"), corr
+
+
+def _weighted_correlation(
+    a: NDArray[np.float64], b: NDArray[np.float64], w: NDArray[np.float64]
+) -> float:
+    """Pearson's correlation of ``a`` and ``b`` with weights ``w`` (0 where either is constant)."""
+    w = w / w.sum()
+    da, db = a - w @ a, b - w @ b
+    va, vb = w @ (da * da), w @ (db * db)
+    return float(w @ (da * db) / np.sqrt(va * vb)) if va > 0 and vb > 0 else 0.0
 
 
 def infer_passes(scan: Scan, off: int, dark: NDArray[np.bool_]) -> list[Pass]:

@@ -285,7 +285,11 @@ def _write_video(path: Path, frames_dir: Path, n: int, fps: int) -> str:
         first = cv2.imread(str(frames_dir / "00000.png"), cv2.IMREAD_UNCHANGED)
         stream.height, stream.width = first.shape[:2]
         stream.pix_fmt = "yuv420p"
-        stream.options = {"crf": "12", "preset": "medium"} if codec == "libx264" else {}
+        # a fixed thread count: x264's output depends on it, and the file must not depend on
+        # the machine's core count (the same seed gives the same video everywhere)
+        stream.options = (
+            {"crf": "12", "preset": "medium", "threads": "2"} if codec == "libx264" else {}
+        )
         if codec != "libx264":
             stream.bit_rate = 40_000_000
         for i in range(n):
