@@ -19,6 +19,7 @@ chart with caps (``pocketrefl.simulate.bumpy``), recovers their normal maps and 
 Ran on a shared 2-core machine: timings are wall-clock under load.
 
     python benchmarks/normals.py [--quick] [--json FILE] [--work DIR (captures kept, reused)]
+        [--no-subsample (the paper's step 3: no sub-sample step after Eq. 18)]
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pocketrefl.normals.stage import recovery_options
 from pocketrefl.pipeline import reconstruct
 from pocketrefl.simulate.bumpy import simulate_bumpy_capture
 from pocketrefl.svbrdf import load
@@ -157,7 +159,16 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--work", type=Path, default=None, help="keep the captures here (reused)")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument(
+        "--no-subsample", action="store_true", help="the paper's step 3 (no sub-sample step)"
+    )
     args = ap.parse_args()
+    with recovery_options(subsample=not args.no_subsample):
+        run(args)
+
+
+def run(args) -> None:
+    """Every case, the stage time, the summary (printed, and written to ``--json``)."""
     if args.size is None:
         args.size = [480, 270, 150] if args.quick else [640, 360, 300]
     if args.resolution is None:
@@ -203,6 +214,7 @@ def main() -> None:
         "stage_s": stage_s,
         "stage_timings_s": stage,
         "paper_bumpy_example_s": 4 * 3600,
+        "subsample": not args.no_subsample,
     }
     print(
         f"worst over the targets: median {summary['median_deg']:.2f} deg, "

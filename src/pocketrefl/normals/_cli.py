@@ -65,12 +65,19 @@ def simulate(out, kind, material, width, height, frames_per_pass, seed, no_progr
     "--out", "-o", type=click.Path(path_type=Path), required=True, help="SVBRDF folder to write."
 )
 @click.option("--resolution", type=int, default=None, help="Rectified map size (longer side).")
+@click.option(
+    "--no-subsample",
+    is_flag=True,
+    help="The paper's step 3: each normal is its Eq. 18 cap sample's (no sub-sample step).",
+)
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @friendly
-def reconstruct(capture, out, resolution, no_progress):
+def reconstruct(capture, out, resolution, no_subsample, no_progress):
     """Recover the normal map of a two-sweep capture, then its SVBRDF with the normals known."""
     from ..pipeline import reconstruct as run
+    from .stage import recovery_options
 
-    result = run(capture, out, resolution=resolution, normals=True, progress=not no_progress)
+    with recovery_options(subsample=not no_subsample):
+        result = run(capture, out, resolution=resolution, normals=True, progress=not no_progress)
     console.print(result.timings.table())
     console.print(f"SVBRDF with its normal map written to [bold]{result.path}[/]")

@@ -16,7 +16,13 @@ import numpy as np
 from pocketrefl._shared.numba import njit, pjit, prange
 from pocketrefl.align._kernels import _prepare_source, backtrace, dtw_core
 
-__all__ = ["warp_distortion", "window_signal", "candidate_distortions"]
+__all__ = [
+    "warp_distortion",
+    "window_signal",
+    "candidate_distortions",
+    "flatten_clipped",
+    "highlight_centroids",
+]
 
 _PEAK_LEVEL = 0.5
 """Reference frames at or above this normalized level make up the peak of Eq. 18."""
@@ -139,3 +145,70 @@ def candidate_distortions(q, S, wstart, nwin, dec, active, peak_q, peak_s, cand,
                     pw[:n], qw[:n], tau, E[:n], ins[:n], pred, pi, pj, q3[:n], mo[:n], p3[:n]
                 )
                 out[p, c] += dist * d * d
+
+
+@njit
+def flatten_clipped(x, sat, bounds, out):
+    """``out``: ``x`` (P, T) with every run of clipped frames set to the run's maximum.
+
+    ``sat`` (P, T) uint8 clipped flags; ``bounds`` (K + 1,) int64 first columns of the passes
+    and the end (a run never crosses a pass). A clipped highlight divided by a rising
+    Lambertian reference is a sloped plateau whose maximum sits at the clipping's onset; made
+    flat, its middle is the highlight's middle.
+    """
+    P, T = x.shape
+    for p in range(P):
+        for t in range(T):
+            out[p, t] = x[p, t]
+        for k in range(bounds.shape[0] - 1):
+            t = bounds[k]
+            while t < bounds[k + 1]:
+                if sat[p, t] == 0:
+                    t += 1
+                    continue
+                e = t
+                hi = -np.inf
+                while e < bounds[k + 1] and sat[p, e] != 0:
+                    hi = max(hi, x[p, e])
+                    e += 1
+                for u in range(t, e):
+                    out[p, u] = hi
+                t = e
+
+
+@njit
+def highlight_centroids(x, bounds, level, out):
+    """Sub-frame time of each row's highlight in each pass: ``out`` (P, K) float64 columns.
+
+    Per pass k (columns ``bounds[k]:bounds[k + 1]``): the threshold is
+    ``base + level (max - base)`` with ``base`` the pass's median; the time is the centroid,
+    weighted by ``x - threshold``, of the run of columns at or above the threshold that holds
+    the maximum (the first maximum's column if the pass is flat).
+    """
+    P = x.shape[0]
+    K = bounds.shape[0] - 1
+    for p in range(P):
+        for k in range(K):
+            a = bounds[k]
+            b = bounds[k + 1]
+            seg = x[p, a:b]
+            i = int(np.argmax(seg))
+            hi = seg[i]
+            thr = np.median(seg)
+            thr += level * (hi - thr)
+            if not hi > thr:
+                out[p, k] = a + i
+                continue
+            lo = i
+            while lo > 0 and seg[lo - 1] >= thr:
+                lo -= 1
+            up = i
+            while up < b - a - 1 and seg[up + 1] >= thr:
+                up += 1
+            sw = 0.0
+            st = 0.0
+            for t in range(lo, up + 1):
+                w = seg[t] - thr
+                sw += w
+                st += w * t
+            out[p, k] = a + st / sw

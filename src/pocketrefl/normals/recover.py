@@ -15,6 +15,8 @@ Per target texel, with its partially calibrated sequence r over both sweeps (lum
    most like q by normalized inner product, later rounds' the nearest cap normals to the
    current one (a search confined to where the distortion can be small: DTW of every cap
    sample for every texel would take hours, the paper's 4);
+3b. **sub-sample step** (pocketrefl's, ``subsample=True``; off: the paper's step 3): from the
+   Eq. 18 sample, one Gauss–Newton step on the highlight times (:func:`subsample_normals`);
 4. **Eq. 19**: n = normalize((1 − h) n_d + h n_s), h = sigmoid(λ (ratio − 1.1)), λ = 100;
 5. the low-frequency part is rotated away (:mod:`.lowfreq`).
 """
@@ -42,6 +44,8 @@ __all__ = [
     "peak_ratios",
     "blend_weight",
     "blend_normals",
+    "highlight_times",
+    "subsample_normals",
     "recover_normals",
     "SIGMOID_LAMBDA",
     "SPECULAR_THRESHOLD",
@@ -58,6 +62,9 @@ starts here: h(1.05) = 0.7 %)."""
 LAMBERT_FLOOR = 0.1
 """Frames where L(n) is under this fraction of its peak do not count in the ratio and are
 divided by the floor instead (near the tilted horizon r / L(n) is noise)."""
+SUBSAMPLE_LEVEL = 0.5
+"""Highlight times are centroids of the part of the highlight above half its height over the
+pass's median (:func:`highlight_times`)."""
 CHUNK = 2048
 
 
@@ -264,6 +271,12 @@ def _peaks(x: NDArray[np.floating], ranges: list[tuple[int, int]]) -> NDArray[np
     return np.stack([a + np.argmax(x[:, a:b], axis=1) for a, b in ranges], axis=1)
 
 
+def _specular_signals(bank: LambertianBank, spec: CapSequences) -> NDArray[np.float64]:
+    """The specular cap's sequences, each divided by the Lambertian cap at its own normal."""
+    S = spec.luminance().astype(np.float64) / _floored(bank.luminance(spec.normals))
+    return np.ascontiguousarray(S)
+
+
 def _refine(
     r: NDArray[np.float32],
     n0: NDArray[np.float64],
@@ -277,10 +290,10 @@ def _refine(
     window_samples: int,
     tau: float,
     progress: Any,
-) -> tuple[NDArray[np.float64], NDArray[np.int16]]:
-    """Step 3 (Eq. 18) for the texels ``r`` (N, T) from the normals ``n0``."""
-    S = spec.luminance().astype(np.float64) / _floored(bank.luminance(spec.normals))
-    S = np.ascontiguousarray(S)
+) -> tuple[NDArray[np.float64], NDArray[np.int16], NDArray[np.int64]]:
+    """Step 3 (Eq. 18) for the texels ``r`` (N, T) from the normals ``n0``: the normals, the
+    rounds taken and the specular-cap sample chosen (-1: none)."""
+    S = _specular_signals(bank, spec)
     peak_s = np.ascontiguousarray(_peaks(S, ranges))
     tree = cKDTree(spec.normals)
     half = [max(4, int(round(window * (b - a)))) for a, b in ranges]
@@ -343,7 +356,139 @@ def _refine(
                 progress(len(sel))
             nxt.append(sel[changed])
         todo = np.concatenate(nxt)
-    return n, rounds
+    return n, rounds, best
+
+
+def _bounds(ranges: list[tuple[int, int]]) -> NDArray[np.int64]:
+    return np.array([a for a, _ in ranges] + [ranges[-1][1]], np.int64)
+
+
+def highlight_times(
+    x: ArrayLike,
+    ranges: list[tuple[int, int]],
+    *,
+    saturated: ArrayLike | None = None,
+    level: float = SUBSAMPLE_LEVEL,
+) -> NDArray[np.float64]:
+    """Sub-frame highlight time (column) of each row of ``x`` (N, T) in each sweep: (N, K).
+
+    The centroid of the highlight's part above ``base + level (max − base)`` (``base``: the
+    sweep's median), weighted by the height above that level (:func:`._kernels.
+    highlight_centroids`). Where ``saturated`` (N, T) is given, every run of clipped frames is
+    first set to its maximum: a clipped highlight divided by a rising Lambertian reference is
+    a sloped plateau whose top sits at the clipping's onset; made flat, its centroid is the
+    middle of the clipped run.
+    """
+    X = np.ascontiguousarray(x, np.float64)
+    bounds = _bounds(ranges)
+    if saturated is not None:
+        flat = np.empty_like(X)
+        K.flatten_clipped(X, np.ascontiguousarray(saturated, np.uint8), bounds, flat)
+        X = flat
+    out = np.empty((X.shape[0], len(ranges)))
+    K.highlight_centroids(X, bounds, float(level), out)
+    return out
+
+
+def subsample_normals(
+    t_q: ArrayLike,
+    index: ArrayLike,
+    active: ArrayLike,
+    normals: ArrayLike,
+    t_s: ArrayLike,
+    *,
+    neighbours: int = 16,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """A sub-sample step from the Eq. 18 cap sample: the normal whose highlight times match.
+
+    Around the chosen specular-cap sample ``j = index`` the cap's highlight times are modelled
+    as linear in the normal's (x, y), ``t(n) ≈ t_s[j] + J^T (n − n_j)``, ``J`` (2, K) fitted by
+    least squares over the ``neighbours`` cap samples nearest to ``n_j`` (the set Eq. 18's
+    last round compared); the step solves ``J^T Δ = t_q − t_s[j]`` over the sweeps (a sweep
+    without a highlight, ``active`` 0, keeps its time: its row of the difference is 0) and is
+    limited to the radius of that set: the linear model is trusted where Eq. 18 looked.
+
+    Parameters
+    ----------
+    t_q
+        (N, K) the texels' highlight times (:func:`highlight_times`).
+    index
+        (N,) their Eq. 18 cap samples (-1: none, left as they are).
+    active
+        (N, K) bool, the sweeps with a highlight.
+    normals, t_s
+        (M, 3) the specular cap's normals and (M, K) its samples' highlight times.
+    neighbours
+        Cap samples of the local fit.
+
+    Returns
+    -------
+    (N, 3) unit normals (NaN where ``index`` is -1) and (N,) bool: the step was limited.
+    """
+    tq = np.asarray(t_q, np.float64)
+    j = np.asarray(index, np.int64)
+    act = np.asarray(active, bool)
+    nrm = np.asarray(normals, np.float64)
+    ts = np.asarray(t_s, np.float64)
+    out = np.full((len(j), 3), np.nan)
+    limited = np.zeros(len(j), bool)
+    ok = j >= 0
+    if not ok.any():
+        return out, limited
+    jj = j[ok]
+    k = int(min(max(neighbours, 3), len(nrm)))
+    dist, nb = cKDTree(nrm).query(nrm[jj], k=k)
+    nb = np.asarray(nb).reshape(len(jj), k)
+    A = nrm[nb][:, :, :2] - nrm[jj][:, None, :2]  # (n, k, 2)
+    B = ts[nb] - ts[jj][:, None, :]  # (n, k, K)
+    AtA = np.einsum("nki,nkj->nij", A, A)
+    J = np.linalg.solve(AtA + 1e-12 * np.eye(2), np.einsum("nki,nkj->nij", A, B))  # (n, 2, K)
+    dt = np.where(act[ok], tq[ok] - ts[jj], 0.0)[..., None]  # (n, K, 1)
+    Jt = np.transpose(J, (0, 2, 1))  # (n, K, 2)
+    # least squares J^T Δ = dt (K >= 2 sweeps); a singular fit takes no step
+    G = np.einsum("nki,nkj->nij", Jt, Jt)
+    det = G[:, 0, 0] * G[:, 1, 1] - G[:, 0, 1] * G[:, 1, 0]
+    good = np.abs(det) > 1e-12 * np.maximum(np.einsum("nii->n", G) ** 2, 1e-300)
+    step = np.zeros((len(jj), 2))
+    if good.any():
+        rhs = np.einsum("nki,nk->ni", Jt[good], dt[good, :, 0])
+        step[good] = np.linalg.solve(G[good], rhs[..., None])[..., 0]
+    radius = np.asarray(dist).reshape(len(jj), k)[:, -1]
+    mag = np.linalg.norm(step, axis=1)
+    lim = mag > radius
+    step *= np.where(lim, radius / np.maximum(mag, 1e-300), 1.0)[:, None]
+    xy = nrm[jj][:, :2] + step
+    xy /= np.sqrt(np.maximum((xy**2).sum(axis=1), 1.0))[:, None]
+    out[ok] = np.column_stack([xy, np.sqrt(np.maximum(1.0 - (xy**2).sum(axis=1), 0.0))])
+    limited[ok] = lim
+    return out, limited
+
+
+def _subsample(
+    r: NDArray[np.float32],
+    saturated: NDArray[np.bool_] | None,
+    n: NDArray[np.float64],
+    index: NDArray[np.int64],
+    bank: LambertianBank,
+    spec: CapSequences,
+    ranges: list[tuple[int, int]],
+    neighbours: int,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Step 3b for the refined texels ``r`` (N, T) at their Eq. 18 normals ``n``."""
+    t_s = highlight_times(_specular_signals(bank, spec), ranges, saturated=spec.saturated)
+    out = n.copy()
+    limited = np.zeros(len(r), bool)
+    for a in range(0, len(r), CHUNK):
+        sl = slice(a, a + CHUNK)
+        L = bank.luminance(n[sl])
+        q = r[sl] / _floored(L)
+        t_q = highlight_times(q, ranges, saturated=None if saturated is None else saturated[sl])
+        act = peak_ratios(r[sl], L, ranges) > BLEND_LOW
+        ns, lim = subsample_normals(t_q, index[sl], act, spec.normals, t_s, neighbours=neighbours)
+        keep = np.isfinite(ns).all(axis=1)
+        out[sl][keep] = ns[keep]
+        limited[sl] = lim
+    return out, limited
 
 
 def recover_normals(
@@ -360,6 +505,8 @@ def recover_normals(
     tau: float = 0.5,
     spans: int = 2,
     low_frequency: bool = True,
+    subsample: bool = True,
+    saturated: ArrayLike | None = None,
     progress: Any = None,
 ) -> NormalResult:
     """Method.md §7 steps 1–5 for every texel of a target.
@@ -389,6 +536,12 @@ def recover_normals(
         B-spline spans per axis of the low-frequency fit.
     low_frequency
         Remove the low-frequency component (step 5).
+    subsample
+        Take the sub-sample step 3b after Eq. 18 (:func:`subsample_normals`); False: the
+        paper's step 3 (the normal of the chosen cap sample).
+    saturated
+        Optional ``(P, T)`` clipped flags of ``r`` (the step's highlight times flatten clipped
+        runs, :func:`highlight_times`; the specular cap's own flags are always used).
     progress
         Called with the number of texels done after each refinement chunk.
     """
@@ -419,8 +572,12 @@ def recover_normals(
     # 3. Eq. 18
     n_s = np.full_like(n_d, np.nan)
     rounds = np.zeros(len(R), np.int16)
+    limited = np.zeros(0, bool)
+    sat = None if saturated is None else np.asarray(saturated, bool)
+    if sat is not None and sat.shape != R.shape:
+        raise InputError("saturated must be shaped like r", value=(sat.shape, R.shape))
     if len(spec_idx):
-        ns, rd = _refine(
+        ns, rd, best = _refine(
             R[spec_idx],
             n_d[spec_idx],
             bank,
@@ -433,6 +590,17 @@ def recover_normals(
             tau=tau,
             progress=progress,
         )
+        if subsample:
+            ns, limited = _subsample(
+                R[spec_idx],
+                None if sat is None else sat[spec_idx],
+                ns,
+                best,
+                bank,
+                specular,
+                ranges,
+                candidates,
+            )
         n_s[spec_idx] = ns
         rounds[spec_idx] = rd
     # 4. Eq. 19
@@ -462,5 +630,7 @@ def recover_normals(
             "window": float(window),
             "spans": int(spans),
             "low_frequency": bool(low_frequency),
+            "subsample": bool(subsample),
+            "subsample_limited": int(limited.sum()),
         },
     )

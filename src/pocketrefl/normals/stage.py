@@ -12,6 +12,9 @@ reference of the alignment are the single-sweep ones of §§4–6.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from typing import Any
 
 import numpy as np
@@ -22,7 +25,30 @@ from .._shared.progress import Timings, progress_bar
 from .caps import DEFAULT_CAP_STEP_MM, CapSequences, sample_caps
 from .recover import CHUNK, LAMBERT_FLOOR, LambertianBank, NormalResult, recover_normals
 
-__all__ = ["recover_from_samples", "normalize_by_caps", "select_passes", "caps_by_role"]
+__all__ = [
+    "recover_from_samples",
+    "normalize_by_caps",
+    "select_passes",
+    "caps_by_role",
+    "recovery_options",
+]
+
+_OPTIONS: ContextVar[dict[str, Any] | None] = ContextVar("pocketrefl_normal_options", default=None)
+
+
+@contextmanager
+def recovery_options(**options: Any) -> Iterator[None]:
+    """Within the block, :func:`recover_from_samples` (and so ``reconstruct(normals=True)``)
+    passes these keyword arguments to :func:`.recover.recover_normals`.
+
+    ``with recovery_options(subsample=False): reconstruct(...)`` runs the paper's step 3 (the
+    normal of the Eq. 18 cap sample, without the sub-sample step).
+    """
+    token = _OPTIONS.set({**(_OPTIONS.get() or {}), **options})
+    try:
+        yield
+    finally:
+        _OPTIONS.reset(token)
 
 
 def caps_by_role(caps: list[CapSequences]) -> tuple[CapSequences, CapSequences]:
@@ -111,7 +137,8 @@ def recover_from_samples(
     progress
         Show progress bars.
     options
-        Passed to :func:`.recover.recover_normals`.
+        Passed to :func:`.recover.recover_normals` (over those of :func:`recovery_options`);
+        ``saturated`` defaults to the samples' clipped flags.
 
     Returns
     -------
@@ -136,6 +163,7 @@ def recover_from_samples(
         lum -= samples.light_off.target.mean(axis=1, dtype=np.float32)[:, None]
         with progress_bar(progress) as bar:
             task = bar.add_task("normals", total=samples.n_pixels)
+            opts = {"saturated": samples.target_saturated, **(_OPTIONS.get() or {}), **options}
             res = recover_normals(
                 lum,
                 samples.pass_ids,
@@ -143,7 +171,7 @@ def recover_from_samples(
                 spec,
                 samples.resolution,
                 progress=lambda k: bar.update(task, advance=k),
-                **options,
+                **opts,
             )
         del lum
     with timings.stage("normalize", samples.n_pixels):
