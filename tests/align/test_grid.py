@@ -132,6 +132,46 @@ def test_banded_kernel_matches_naive_on_its_band(data, p, q, lam, tau, w):
     assert touched == edge
 
 
+@settings(max_examples=150, deadline=None)
+@given(
+    data=st.data(),
+    n=st.integers(1, 20),
+    m=st.integers(1, 20),
+    lanes=st.integers(1, 6),
+    w=st.integers(0, 4),
+    match_only=st.floats(0.0, 0.6),
+)
+def test_lock_step_backtrace_equals_lane_by_lane(data, n, m, lanes, w, match_only):
+    """``backtrace_lanes`` (all lanes in one walk, used by both grid kernels) against the
+    one-lane ``backtrace_band``: same paths, lengths, edge flags, and -1 for a lane whose
+    match-only cells leave no banded path."""
+    from pocketrefl.align import _band_kernels as bk
+    from pocketrefl.align import _kernels as k
+
+    lo, hi = band_rows(data.draw(_centre(n, m)), w, m)
+    off = np.empty(n + 1, np.int64)
+    S = bk.band_offsets(lo, hi, off)
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    p3 = rng.random(n) ** 3
+    q3 = np.ascontiguousarray(rng.random((m, lanes)) ** 3)
+    mo = (rng.random((m, lanes)) < match_only).astype(np.uint8)
+    E, ins = np.empty((m, lanes)), np.empty((m, lanes), np.int64)
+    kdel, el, ed = np.empty(lanes, np.int64), np.empty(lanes), np.empty(lanes)
+    pred = np.empty((S, lanes), np.uint8)
+    bk.dtw_band_lanes(p3, q3, mo, 0.05, lo, hi, off, E, ins, kdel, el, ed, pred)
+    PI, PJ = np.empty((lanes, n + m), np.int64), np.empty((lanes, n + m), np.int64)
+    h, touched = np.empty(lanes, np.int64), np.empty(lanes, np.bool_)
+    k.backtrace_lanes(pred, lanes, lo, hi, off, True, PI, PJ, h, touched)
+    path_i, path_j = np.empty(n + m, np.int64), np.empty(n + m, np.int64)
+    for lane in range(lanes):
+        h1, t1 = bk.backtrace_band(pred, lane, lo, hi, off, n, m, path_i, path_j)
+        assert (h[lane], touched[lane]) == (h1, t1)
+        if h1 > 0:
+            fi, fj = np.empty(h1, np.int64), np.empty(h1, np.int64)
+            k.path_forwards(PI, PJ, lane, h1, fi, fj)
+            assert fi.tolist() == path_i[:h1].tolist() and fj.tolist() == path_j[:h1].tolist()
+
+
 def test_centre_on_the_full_path_with_a_wide_band_is_the_full_search():
     rng = np.random.default_rng(3)
     t = np.arange(120)

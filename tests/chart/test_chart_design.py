@@ -217,7 +217,9 @@ def test_bad_selections_are_input_errors():
 
 def test_the_tool_rebuilds_the_shipped_default_chart(tmp_path, monkeypatch):
     # tools/make_default_chart.py is a thin caller of design_chart: it must rewrite the
-    # committed file byte for byte (same 23 references, same layout and markers)
+    # committed file (same 23 references, same layout and markers, same text); the reported
+    # statistics may differ in their last digits with the BLAS thread count (a matrix
+    # product's summation order), so numbers compare to 1e-12 relative
     import runpy
     import sys
     from pathlib import Path
@@ -228,4 +230,21 @@ def test_the_tool_rebuilds_the_shipped_default_chart(tmp_path, monkeypatch):
     out = tmp_path / "default_chart.json"
     monkeypatch.setattr(sys, "argv", [str(tool), "--out", str(out)])
     runpy.run_path(str(tool), run_name="__main__")
-    assert out.read_bytes() == default_chart_path().read_bytes()
+    _assert_same_json(json.loads(out.read_text()), json.loads(default_chart_path().read_text()))
+
+
+def _assert_same_json(a, b, where="$"):
+    """``a == b`` with floats to 1e-12 relative: the same keys, order, strings and integers."""
+    assert type(a) is type(b), where
+    if isinstance(a, dict):
+        assert list(a) == list(b), where
+        for k in a:
+            _assert_same_json(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _assert_same_json(x, y, f"{where}[{i}]")
+    elif isinstance(a, float):
+        assert a == pytest.approx(b, rel=1e-12, abs=1e-15), where
+    else:
+        assert a == b, where

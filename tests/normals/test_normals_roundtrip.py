@@ -53,6 +53,7 @@ def test_recovered_normals_round_trip(bumpy, tmp_path):
     assert np.median(flat) > 8.0  # the target is bumpy enough to test anything
     assert np.median(e) < 4.0 and np.percentile(e, 95) < 9.0
     assert res.svbrdf.metadata["method"]["normals"]["specular_texels"] > 0.9 * RES * RES
+    assert res.svbrdf.metadata["method"]["normals"]["subsample"] is True  # step 3b by default
     # the written folder carries the map and eval applies it
     sv = load(tmp_path / "sv")
     np.testing.assert_allclose(sv.normal, res.svbrdf.normal, atol=1e-6)
@@ -95,11 +96,14 @@ def test_cli_reconstruct_with_normals(bumpy, tmp_path):
             str(tmp_path / "o"),
             "--resolution",
             "8",
+            "--no-subsample",
             "--no-progress",
         ],
     )
     assert run.exit_code == 0, run.output
-    assert load(tmp_path / "o").normal.shape == (8, 8, 3)
+    sv = load(tmp_path / "o")
+    assert sv.normal.shape == (8, 8, 3)
+    assert sv.metadata["method"]["normals"]["subsample"] is False  # the paper's step 3
     doc = json.loads((cap / "capture.json").read_text())
     doc["passes"] = doc["passes"][:1]
     (tmp_path / "y.json").write_text(json.dumps(doc))

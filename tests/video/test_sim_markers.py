@@ -84,8 +84,11 @@ def test_unknown_dictionary_and_id_are_input_errors():
 
 
 def test_the_video_does_not_depend_on_the_core_count(marker_capture, tmp_path):
-    """x264's output depends on its thread count: the simulator fixes it, so one seed gives one
-    file on every machine (a CI machine with more cores once encoded another video)."""
+    """One seed gives one file on every machine and in every process. x264's output depends on
+    its thread count, and its macroblock-tree rate control varied between repeated encodes in
+    one process: a CI machine once encoded another video, whose passes were then inferred along
+    the wrong axis. The fixture's video (encoded in this process, after whatever the session
+    encoded before) must equal one encoded in a fresh process pinned to one core."""
     import hashlib
     import importlib.util
     import subprocess

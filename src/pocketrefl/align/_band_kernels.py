@@ -36,7 +36,15 @@ import numpy as np
 
 from pocketrefl._shared.numba import njit, pjit, prange
 
-from ._kernels import _finish_pixel, _prepare_source, cell_lanes, dtw_core, warp_apply
+from ._kernels import (
+    _finish_pixel,
+    _prepare_source,
+    backtrace_lanes,
+    cell_lanes,
+    dtw_core,
+    path_forwards,
+    warp_apply,
+)
 
 __all__ = [
     "BAND_LANES",
@@ -360,6 +368,10 @@ def _band_range(
     path_j = np.empty(n + m, np.int64)
     acc = np.empty(C)
     pred = np.empty((cap, L), np.uint8)
+    PI = np.empty((L, n + m), np.int64)
+    PJ = np.empty((L, n + m), np.int64)
+    hL = np.empty(L, np.int64)
+    tL = np.empty(L, np.bool_)
     for g in range(g0, g1):
         k0 = gstart[g]
         cnt = gstart[g + 1] - k0
@@ -394,20 +406,19 @@ def _band_range(
                     q3L[j, l] = 0.0
                     moL[j, l] = 0
         dtw_band_lanes(p3, q3L, moL, lam, lo, hi, off, EL, insL, kdel, eleft, ediag, pred)
+        backtrace_lanes(pred, cnt, lo, hi, off, True, PI, PJ, hL, tL)
         for l in range(cnt):
             k = idx[k0 + l]
             c_k = EL[m - 1, l]
             cells[k] = S
-            if not np.isfinite(c_k):
+            if not np.isfinite(c_k) or hL[l] < 0:
                 touched[k] = 2
                 continue
-            h, t = backtrace_band(pred, l, lo, hi, off, n, m, path_i, path_j)
-            if h < 0:
-                touched[k] = 2
-                continue
-            if t:
+            if tL[l]:
                 touched[k] = 1
                 continue
+            h = hL[l]
+            path_forwards(PI, PJ, l, h, path_i, path_j)
             a, a1, b, b1 = _corners(k, rx, ys, xs)
             cmax = max(
                 max(coarse_cost[a, b], coarse_cost[a, b1]),

@@ -38,6 +38,8 @@ __all__ = [
     "LANES",
     "dtw_core",
     "backtrace",
+    "backtrace_lanes",
+    "path_forwards",
     "warp_apply",
     "dtw_pair",
     "align_batch_kernel",
@@ -135,6 +137,77 @@ def backtrace(pred, lane, path_i, path_j):
         path_j[a] = path_j[b]
         path_j[b] = t
     return k
+
+
+@njit
+def backtrace_lanes(pred, cnt, lo, hi, off, edges, PI, PJ, h, touched):
+    """Back-trace lanes 0..cnt-1 of one lock-step fill together, one step of each per round.
+
+    ``pred`` (rows, L) uint8: the step codes of cell (i, j) in row ``off[i] + j - lo[i]`` (the
+    full search: lo = 0, hi = m - 1, off[i] = i m); lo / hi (n,) the band's columns per row.
+    Writes lane l's path *backwards* from (n-1, m-1) into PI[l, :h[l]], PJ[l, :h[l]]; h[l] = -1
+    if the walk left the band (only when its cost was infinite). With ``edges``, touched[l]
+    says whether the path visits an edge cell of the band (``_band_kernels`` docstring).
+
+    The same walk as :func:`backtrace` lane by lane, but the lanes advance together: the
+    texels of one group have nearly the same paths, so at each round most lanes read the same
+    64-byte row of ``pred`` (the codes of one cell for all lanes). One lane at a time instead
+    reads a new cache line at every step, from a scratch far larger than the caches.
+    """
+    n = lo.shape[0]
+    m = hi[n - 1] + 1
+    ci = np.empty(cnt, np.int64)
+    cj = np.empty(cnt, np.int64)
+    walking = np.ones(cnt, np.bool_)
+    for l in range(cnt):
+        ci[l] = n - 1
+        cj[l] = m - 1
+        h[l] = 0
+        touched[l] = False
+    active = cnt
+    while active > 0:
+        for l in range(cnt):
+            if not walking[l]:
+                continue
+            i = ci[l]
+            j = cj[l]
+            k = h[l]
+            PI[l, k] = i
+            PJ[l, k] = j
+            h[l] = k + 1
+            if edges and not touched[l]:
+                if (j == lo[i] and j > 0) or (j == hi[i] and j < m - 1):
+                    touched[l] = True
+                elif (i > 0 and j > hi[i - 1]) or (i < n - 1 and j < lo[i + 1]):
+                    touched[l] = True
+            if i == 0 and j == 0:
+                walking[l] = False
+                active -= 1
+                continue
+            st = pred[off[i] + j - lo[i], l]
+            if st == 0:
+                i -= 1
+                j -= 1
+            elif st == 1:
+                i -= 1
+            else:
+                j -= 1
+            if i < 0 or j < 0 or j < lo[i] or j > hi[i]:
+                h[l] = -1
+                touched[l] = True
+                walking[l] = False
+                active -= 1
+                continue
+            ci[l] = i
+            cj[l] = j
+
+
+@njit
+def path_forwards(PI, PJ, lane, h, path_i, path_j):
+    """Lane ``lane``'s backward path of :func:`backtrace_lanes` into path_i / path_j, forwards."""
+    for k in range(h):
+        path_i[k] = PI[lane, h - 1 - k]
+        path_j[k] = PJ[lane, h - 1 - k]
 
 
 @njit
@@ -321,6 +394,15 @@ def _align_range(
     path_j = np.empty(n + m, np.int64)
     acc = np.empty(C)
     s = (q3, match_only, E, ins, pred_flat, path_i, path_j, acc)
+    # the whole grid as the "band" of the lock-step back-trace: cell (i, j) is row i m + j
+    lo = np.zeros(n, np.int64)
+    hi = np.full(n, m - 1, np.int64)
+    off = np.arange(n, dtype=np.int64) * m
+    pred2 = predL.reshape((n * m, L))
+    PI = np.empty((L, n + m), np.int64)
+    PJ = np.empty((L, n + m), np.int64)
+    hL = np.empty(L, np.int64)
+    tL = np.empty(L, np.bool_)
     k = start
     while k < stop:
         # A group of up to L pixels in lock-step; missing lanes of the last group are dummies
@@ -337,7 +419,18 @@ def _align_range(
                     q3L[j, l] = 0.0
                     moL[j, l] = 0
         _dtw_lanes(p3, q3L, moL, lam, width, EL, insL, kdel, eleft, ediag, predL)
+        # a finite path never leaves the cells the fill wrote (a Sakoe-Chiba band included)
+        backtrace_lanes(pred2, g, lo, hi, off, False, PI, PJ, hL, tL)
         for l in range(g):
+            if np.isfinite(EL[m - 1, l]):
+                path_forwards(PI, PJ, l, hL[l], path_i, path_j)
+                kk = k + l
+                warp_apply(
+                    path_i, path_j, hL[l], X[kk], F[kk], warped[kk], out_flags[kk], pos[kk], acc
+                )
+                cost[kk] = EL[m - 1, l]
+                relaxed[kk] = False
+                continue
             _finish_pixel(
                 k + l,
                 p3,

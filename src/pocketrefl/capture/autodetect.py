@@ -236,9 +236,9 @@ def light_motion(scan: Scan, frames: NDArray[np.int64], off: int) -> tuple[str, 
     between median and peak (sub-frame, and a clipped flat top counts by its middle). Rough
     tiles, whose broad lobes peak anywhere, are left out; the others weigh by how far their
     highlight stands out (the log of peak over median) over how long it lasts (the frames
-    above half-way: a broad highlight times the light loosely). The axis whose tile-centre coordinate
-    correlates best (weighted Pearson) with the highlight times wins (``"y"`` on a tie or with fewer
-    than 3 such tiles). Returns the axis and the two correlations.
+    above half-way: a broad highlight times the light loosely). The axis whose tile-centre
+    coordinate correlates best (weighted Pearson) with the highlight times wins (``"y"`` on a
+    tie or with fewer than 3 such tiles). Returns the axis and the two correlations.
     """
     lamb = scan.level()[frames] - scan.level()[off]
     times, weights, xy = [], [], []

@@ -285,16 +285,21 @@ def _write_video(path: Path, frames_dir: Path, n: int, fps: int) -> str:
         first = cv2.imread(str(frames_dir / "00000.png"), cv2.IMREAD_UNCHANGED)
         stream.height, stream.width = first.shape[:2]
         stream.pix_fmt = "yuv420p"
-        # a fixed thread count: x264's output depends on it, and the file must not depend on
-        # the machine's core count (the same seed gives the same video everywhere)
+        # One seed, one file, on every machine and in every process: x264's output depends on
+        # its thread count (fixed here, not the machine's core count), and its macroblock-tree
+        # rate control made repeated encodes in one process differ (measured with PyAV 18's
+        # libx264: the 3rd-5th encode of the same frames came out different), so it is off.
         stream.options = (
-            {"crf": "12", "preset": "medium", "threads": "2"} if codec == "libx264" else {}
+            {"crf": "12", "preset": "medium", "threads": "2", "x264-params": "mbtree=0"}
+            if codec == "libx264"
+            else {}
         )
         if codec != "libx264":
             stream.bit_rate = 40_000_000
         for i in range(n):
             img = cv2.imread(str(frames_dir / f"{i:05d}.png"), cv2.IMREAD_COLOR)
             frame = av.VideoFrame.from_ndarray(img, format="bgr24")
+            frame.pts = i  # in the stream's 1/fps time base
             for packet in stream.encode(frame):
                 container.mux(packet)
         for packet in stream.encode():
