@@ -19,6 +19,7 @@ chart with caps (``pocketrefl.simulate.bumpy``), recovers their normal maps and 
 Ran on a shared 2-core machine: timings are wall-clock under load.
 
     python benchmarks/normals.py [--quick] [--json FILE] [--work DIR (captures kept, reused)]
+        [--pictures DIR (true | recovered | error PNG per target)]
         [--no-subsample (the paper's step 3: no sub-sample step after Eq. 18)]
 """
 
@@ -90,6 +91,47 @@ def brdf_errors(est, truth, *, pairs: int = 256, max_deg: float = 60.0, seed: in
     return np.sqrt(num / np.maximum(den, 1e-30)).reshape(ry, rx)[2:-2, 2:-2]
 
 
+#: Angle (degrees) shown white-hot in the error panel of :func:`normal_picture`.
+PICTURE_MAX_DEG = 10.0
+
+
+def normal_picture(path: Path, est, truth, title: str, scale: int = 2) -> None:
+    """PNG of three panels: true normal map | recovered | angular error (0 to 10 deg).
+
+    The normal panels show the tilt, (n_x, n_y) as red and green about mid-grey, stretched so
+    the true map's 99th-percentile tilt reaches 0.45 of the range (bumps of a few degrees
+    would be invisible as (n + 1) / 2); the error panel uses the inferno colour map, black
+    0 deg, white ``PICTURE_MAX_DEG``.
+    """
+    import cv2
+
+    from pocketrefl.svbrdf.images import write_png
+
+    gain = 0.45 / max(float(np.percentile(np.abs(truth[..., :2]), 99)), 1e-6)
+
+    def rgb(n):
+        n = np.asarray(n, float)
+        img = np.full(n.shape, 0.5)
+        img[..., :2] = 0.5 + gain * n[..., :2]
+        return np.clip(img * 255, 0, 255).astype(np.uint8)
+
+    err = angular_errors(est, truth, border=0)
+    e8 = np.clip(err / PICTURE_MAX_DEG * 255, 0, 255).astype(np.uint8)
+    heat = cv2.cvtColor(cv2.applyColorMap(e8, cv2.COLORMAP_INFERNO), cv2.COLOR_BGR2RGB)
+    gap = np.full((truth.shape[0], 4, 3), 255, np.uint8)
+    row = np.concatenate([rgb(truth), gap, rgb(est), gap, heat], axis=1)
+    row = np.repeat(np.repeat(row, scale, axis=0), scale, axis=1)
+    w = (row.shape[1] - 8 * scale) // 3
+    labels = ("true tilt", "recovered tilt", f"error, 0-{PICTURE_MAX_DEG:g} deg")
+    band = np.full((46, row.shape[1], 3), 255, np.uint8)
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    cv2.putText(band, title, (4, 17), font, 0.5, (60, 60, 60), 1, cv2.LINE_AA)
+    for k, label in enumerate(labels):
+        x = k * (w + 4 * scale) + 4
+        cv2.putText(band, label, (x, 39), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    write_png(path, np.concatenate([band, row], axis=0))
+
+
 def y_only(capture: Path) -> Path:
     """A capture.json beside ``capture``'s naming only its Y sweep (the plain method)."""
     doc = json.loads((capture / "capture.json").read_text())
@@ -137,6 +179,15 @@ def run_case(kind, material, args, work: Path) -> dict:
         "timings_s": with_n.timings.as_dict()["stages_s"],
         "simulate_s": t_sim,
     }
+    if args.pictures:
+        args.pictures.mkdir(parents=True, exist_ok=True)
+        ne = out["normal_error_deg"]
+        normal_picture(
+            args.pictures / f"normals_{kind}_{material}.png",
+            with_n.svbrdf.normal,
+            g,
+            f"{kind} {material}: median {ne['median']:.2f}, p95 {ne['p95']:.2f} deg",
+        )
     return out
 
 
@@ -159,6 +210,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--work", type=Path, default=None, help="keep the captures here (reused)")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument(
+        "--pictures", type=Path, default=None, help="write true | recovered | error PNGs here"
+    )
     ap.add_argument(
         "--no-subsample", action="store_true", help="the paper's step 3 (no sub-sample step)"
     )

@@ -320,6 +320,7 @@ def grid_envelope(k, rx, ys, xs, coarse_pos, lo_out, hi_out):
 def _band_range(
     g0,
     g1,
+    gstep,
     idx,
     gstart,
     rx,
@@ -345,7 +346,7 @@ def _band_range(
     cells,
     cap,
 ):
-    """Banded alignment of the lane groups g0..g1-1 (one thread's share; see the kernel)."""
+    """Banded alignment of the lane groups g0, g0 + gstep, ... < g1 (one share; see the kernel)."""
     n = p3.shape[0]
     m = Q.shape[1]
     C = X.shape[2]
@@ -372,7 +373,7 @@ def _band_range(
     PJ = np.empty((L, n + m), np.int64)
     hL = np.empty(L, np.int64)
     tL = np.empty(L, np.bool_)
-    for g in range(g0, g1):
+    for g in range(g0, g1, gstep):
         k0 = gstart[g]
         cnt = gstart[g + 1] - k0
         # Union of the lanes' bands |j - round(c_l(i))| <= width.
@@ -474,16 +475,17 @@ def band_grid_kernel(
     unspecified: 1 the banded path visits an edge cell, 2 no banded path exists, 3 its banded
     cost exceeds ``cost_ratio`` times the largest full-search cost of its four coarse
     neighbours, ``coarse_cost`` (Gy, Gx) float64) and cells[k] (cells of its group's band).
-    ``prange`` over ``nchunks`` contiguous shares of lane groups; ``cap`` is the initial
+    ``prange`` over ``nchunks`` interleaved shares of lane groups (share c takes groups c,
+    c + nchunks, ...: the cost of a group follows the target's content, so contiguous shares
+    left one thread ~10 % more cells than the other on the demo's map); ``cap`` is the initial
     predecessor scratch rows per thread (grown on demand).
     """
     groups = gstart.shape[0] - 1
     for c in prange(nchunks):
-        g0 = c * groups // nchunks
-        g1 = (c + 1) * groups // nchunks
         _band_range(
-            g0,
-            g1,
+            c,
+            groups,
+            nchunks,
             idx,
             gstart,
             rx,
