@@ -154,6 +154,8 @@ def backtrace_lanes(pred, cnt, lo, hi, off, edges, PI, PJ, h, touched):
     64-byte row of ``pred`` (the codes of one cell for all lanes). One lane at a time instead
     reads a new cache line at every step, from a scratch far larger than the caches.
     """
+    # The edge test and the step are written out, not shared with backtrace / backtrace_band:
+    # with them as helper functions (inlined or not) this walk measured 4x slower.
     n = lo.shape[0]
     m = hi[n - 1] + 1
     ci = np.empty(cnt, np.int64)
