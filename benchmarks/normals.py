@@ -6,8 +6,7 @@ chart with caps (``pocketrefl.simulate.bumpy``), recovers their normal maps and 
 
 * the angular error of the recovered normals against the ground-truth normal map (box-averaged
   to the map's resolution), median and 95th percentile over the texels (a 2-texel border left
-  out), with the same figures for a flat map (every normal +z), for Eq. 17 alone and for Eq. 19
-  before the low-frequency removal;
+  out), with the same figures for a flat map (every normal +z);
 * the BRDF error of the SVBRDF with the extension (normals recovered, step 6) and without it
   (the plain method on the Y sweep, flat normals): per texel the cosine-weighted relative RMS
   difference of ``eval`` against the true SVBRDF (normal map applied) over 256 random (light,
@@ -145,8 +144,14 @@ def stats(e) -> dict[str, float]:
     return {"median": float(np.median(e)), "p95": float(np.percentile(e, 95))}
 
 
+def _capture_name(kind: str, material: str, args) -> str:
+    """The cached capture's folder: target, size and seed (``--work`` reuses it only for them)."""
+    w, h, f = args.size
+    return f"{kind}-{material}-{w}x{h}x{f}-seed{args.seed}"
+
+
 def run_case(kind, material, args, work: Path) -> dict:
-    cap = work / f"{kind}-{material}"
+    cap = work / _capture_name(kind, material, args)
     t0 = time.perf_counter()
     if not (cap / "capture.json").is_file():
         simulate_bumpy_capture(
@@ -245,7 +250,9 @@ def run(args) -> None:
             flush=True,
         )
         if (kind, material) == ("hammered", "metallic"):  # every texel refined: the slowest
-            stage = stage_time(args.work / "hammered-metallic", args.stage_resolution)
+            stage = stage_time(
+                args.work / _capture_name(kind, material, args), args.stage_resolution
+            )
             stage_s = float(sum(stage.values()))
             print(
                 f"normal-recovery stage at {args.stage_resolution}^2: {stage_s:.1f} s {stage} "
