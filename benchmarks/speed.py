@@ -17,8 +17,10 @@
    threads) against dtaidistance's C DTW per cell (same sequences, no band), and the batched
    NNLS stage against a loop over ``scipy.optimize.nnls``.
 4. The floor: bare decoding of every frame of the same capture with the frame reader the
-   pipeline uses (same thread pool, nothing done per frame): ``decode_s``; each workload's
-   ``ratio_to_decode`` is its total over it.
+   pipeline uses (same thread pool, nothing done per frame), of the rows the sampling reads
+   (``decode_s``: a PNG is decoded only down to the chart's and target's last row,
+   ``capture/png.py``) and of whole frames (``decode_whole_s``); each workload's
+   ``ratio_to_decode`` is its total over ``decode_s``.
 
 JSON (``--json``): ``workloads`` -> ``"256x256x900"`` (cols x rows x frames of the passes)
 -> ``total_s``, ``stages_s``, ``stage_pixels_per_s``, ``pixels_per_s``, ``peak_mem_mb``,
@@ -106,14 +108,23 @@ def _child_workload(args) -> dict:
 
 
 def _child_decode(args) -> dict:
-    """Bare decoding of every frame with the pipeline's reader and thread pool (the floor)."""
+    """Bare decoding of every frame with the pipeline's reader and thread pool (the floor):
+    of the rows the sampling reads (``decode_s``; PNG frames are decoded only that far), and
+    of whole frames (``decode_whole_s``)."""
     from pocketrefl.capture.frames import open_frames
+    from pocketrefl.capture.sample import frame_rows
     from pocketrefl.capture.spec import load_capture
 
-    src = open_frames(load_capture(args.capture))
-    t0 = time.perf_counter()
-    n = sum(1 for _ in src.map(lambda i, img: img.shape[0], range(len(src))))
-    return {"decode_s": time.perf_counter() - t0, "frames": n}
+    cap = load_capture(args.capture)
+    src = open_frames(cap)
+    rows = frame_rows(cap, resolution=256)
+    out = {"frames": len(src), "frame_rows": rows, "frame_height": src.shape[0]}
+    for key, r in (("decode_s", rows), ("decode_whole_s", None)):
+        t0 = time.perf_counter()
+        n = sum(1 for _ in src.map(lambda i, img: img.shape[0], range(len(src)), rows=r))
+        out[key] = time.perf_counter() - t0
+        assert n == len(src)
+    return out
 
 
 def _run_child(args, extra: list[str]) -> dict:
@@ -174,6 +185,8 @@ def main(argv: list[str] | None = None) -> dict:
         **{k: v for k, v in kern.items() if k != "kernels"},
         "kernels": kern.get("kernels"),
         "decode_s": decode["decode_s"],
+        "decode_whole_s": decode["decode_whole_s"],
+        "frame_rows": [decode["frame_rows"], decode["frame_height"]],
         "capture": {
             "path": str(args.capture),
             "frames": decode["frames"],
@@ -203,7 +216,11 @@ def _print(out: dict) -> None:
         f"{m['cpu_count']} CPUs, load {m['load_average_before'][0]:.2f} -> "
         f"{m['load_average_after'][0]:.2f}"
     )
-    print(f"bare decoding (the floor): {out['decode_s']:.2f} s")
+    r, h = out["frame_rows"]
+    print(
+        f"bare decoding (the floor): {out['decode_s']:.2f} s of the {r} of {h} rows the "
+        f"sampling reads; whole frames {out['decode_whole_s']:.2f} s"
+    )
     for key, w in out["workloads"].items():
         tiles = "in memory" if w["tiles"] == 1 else f"{w['tiles']} tiles"
         print(

@@ -42,6 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._shared.errors import InputError
+from .png import png_header, read_png_rows
 
 __all__ = ["FrameSource", "ImageFrames", "VideoFrames", "open_frames", "read_image"]
 
@@ -173,6 +174,7 @@ class FrameSource:
         *,
         workers: int | None = None,
         depth: int | None = None,
+        rows: int | None = None,
     ) -> Iterator[tuple[int, _R]]:
         """Yield ``(index, fn(index, rgb))`` in increasing index order, for ``indices`` (default:
         all), with ``fn`` running in ``workers`` threads (default :func:`default_workers`).
@@ -181,13 +183,20 @@ class FrameSource:
         the one yielded, so memory stays bounded. ``fn`` must be thread-safe; it should release
         the GIL for its heavy parts (cv2, numpy, nogil numba kernels). Errors of a frame (and of
         ``fn``) are raised in frame order, after the results of the frames before it.
+
+        ``rows``: ``fn`` needs only the first ``rows`` rows of each frame, and may get frames
+        cut to them (PNG frames are then decoded only that far, :mod:`.png`; other sources
+        give whole frames).
         """
         w = default_workers() if workers is None else max(1, int(workers))
         d = 2 * w if depth is None else max(1, int(depth))
-        return ordered_map(self._tasks(fn, indices), w, d)
+        return ordered_map(self._tasks(fn, indices, rows), w, d)
 
     def _tasks(
-        self, fn: Callable[[int, NDArray[Any]], _R], indices: Iterable[int] | None
+        self,
+        fn: Callable[[int, NDArray[Any]], _R],
+        indices: Iterable[int] | None,
+        rows: int | None = None,
     ) -> Iterator[tuple[int, Callable[[], _R]]]:
         # Default: decode in the calling thread (a video streams), process in the workers.
         for i, img in self.frames(indices):
@@ -259,12 +268,32 @@ class ImageFrames(FrameSource):
             )
         return img
 
+    def _read_rows(self, i: int, rows: int) -> NDArray[Any]:
+        """The first ``rows`` rows of frame ``i``: only those decoded when it is a plain PNG of
+        the first frame's size and depth, else the whole frame read (and checked) and cut."""
+        if rows < self.shape[0]:
+            try:
+                data = self.files[i].read_bytes()
+            except OSError:
+                data = b""
+            head = png_header(data)
+            if head is not None and head[:2] == (self.shape[1], self.shape[0]):
+                img = read_png_rows(data, rows)
+                if img is not None and img.dtype == self.dtype:
+                    return img
+        return self._read(i)[:rows]
+
     def _tasks(
-        self, fn: Callable[[int, NDArray[Any]], _R], indices: Iterable[int] | None
+        self,
+        fn: Callable[[int, NDArray[Any]], _R],
+        indices: Iterable[int] | None,
+        rows: int | None = None,
     ) -> Iterator[tuple[int, Callable[[], _R]]]:
-        # Decoding happens in the worker, next to ``fn``: cv2.imread releases the GIL.
+        # Decoding happens in the worker, next to ``fn``: cv2.imread releases the GIL, and so
+        # do zlib and the unfilter kernel of the row-limited PNG path.
+        read = self._read if rows is None else functools.partial(self._read_rows, rows=int(rows))
         for i in self._order(indices):
-            yield i, functools.partial(_read_then, self._read, fn, i)
+            yield i, functools.partial(_read_then, read, fn, i)
 
 
 def _read_then(

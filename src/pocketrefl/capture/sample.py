@@ -50,6 +50,7 @@ __all__ = [
     "SampleSink",
     "LightOff",
     "sample_capture",
+    "frame_rows",
     "robust_mean",
     "TILE_INSET",
     "TILE_SATURATED_FRACTION",
@@ -330,6 +331,72 @@ def _drop_columns(a: NDArray[Any], keep: NDArray[np.bool_], chunk: int = 4096) -
     return a[:, :nk]
 
 
+def _sampling_geometry(
+    capture: Capture, chart: Any, shape: tuple[int, ...], resolution: Any, inset: float
+) -> tuple[Any, ...]:
+    """The target's size, homographies (target, chart), resolution and rectification maps, and
+    every tile's pixels (rows, cols)."""
+    size = np.asarray(capture.target_size_mm, dtype=np.float64)
+    Ht = homography_from_corners(
+        _need_corners(capture.target_corners_px, capture, "target.corners_px"),
+        size,
+        file=capture.path,
+        field="target.corners_px",
+        image_shape=shape,
+    )
+    Hc = homography_from_corners(
+        _need_corners(capture.chart_corners_px, capture, "chart.corners_px"),
+        chart.size_mm,
+        file=capture.path,
+        field="chart.corners_px",
+        image_shape=shape,
+    )
+    res = native_resolution(Ht, size) if resolution is None else as_resolution(resolution)
+    map_x, map_y = rectify_maps(Ht, size, res)
+    tile_rc = []
+    for i, t in enumerate(chart.tiles):
+        rr, cc = tile_pixels(Hc, t.rect_mm, inset, image_shape=shape)
+        if rr.size == 0:
+            raise InputError(
+                f"chart tile {t.name!r} covers no image pixel",
+                file=capture.path,
+                field="chart.corners_px",
+                value=capture.chart_corners_px.tolist(),
+                hint=f"Check the chart corners (tile {i}, rect_mm {list(t.rect_mm)})",
+            )
+        tile_rc.append((rr, cc))
+    return size, Ht, Hc, res, map_x, map_y, tile_rc
+
+
+def _target_window(
+    fx: NDArray[np.float64], fy: NDArray[np.float64], h_img: int, w_img: int
+) -> tuple[int, int, int, int]:
+    """x0, y0, x1, y1 (end-exclusive) of the image window holding every bilinear tap of the
+    target texels (``fx``, ``fy``: the floors of the rectification maps)."""
+    x0 = int(min(max(0, fx.min()), w_img - 1))
+    y0 = int(min(max(0, fy.min()), h_img - 1))
+    x1 = int(max(min(w_img, fx.max() + 2), x0 + 1))
+    y1 = int(max(min(h_img, fy.max() + 2), y0 + 1))
+    return x0, y0, x1, y1
+
+
+def _rows_read(y1: int, tile_rc: list[Any]) -> int:
+    """The frame rows sampling reads: the target's window (rows < y1) and the tiles' pixels."""
+    return max(y1, max(int(r.max()) + 1 for r, _ in tile_rc))
+
+
+def frame_rows(capture: Capture, chart: Any = None, resolution: Any = None) -> int:
+    """How many rows of each frame :func:`sample_capture` reads (from the top): a frame folder's
+    PNGs are decoded only that far (:mod:`.png`); benchmarks time bare decoding with it."""
+    from ..chart.spec import load_chart
+
+    chart = load_chart(capture.chart_spec) if chart is None else chart
+    shape = open_frames(capture).shape
+    *_, map_x, map_y, tile_rc = _sampling_geometry(capture, chart, shape, resolution, TILE_INSET)
+    y1 = _target_window(np.floor(map_x), np.floor(map_y), shape[0], shape[1])[3]
+    return _rows_read(y1, tile_rc)
+
+
 def sample_capture(
     capture: Capture,
     *,
@@ -377,48 +444,17 @@ def sample_capture(
     lut = linearize_lut(capture.camera_response, max_code)
     lut_c = [np.ascontiguousarray(lut[:, c]) for c in range(3)]
 
-    size = np.asarray(capture.target_size_mm, dtype=np.float64)
-    Ht = homography_from_corners(
-        _need_corners(capture.target_corners_px, capture, "target.corners_px"),
-        size,
-        file=capture.path,
-        field="target.corners_px",
-        image_shape=src.shape,
+    size, Ht, Hc, res, map_x, map_y, tile_rc = _sampling_geometry(
+        capture, chart, src.shape, resolution, inset
     )
-    Hc = homography_from_corners(
-        _need_corners(capture.chart_corners_px, capture, "chart.corners_px"),
-        chart.size_mm,
-        file=capture.path,
-        field="chart.corners_px",
-        image_shape=src.shape,
-    )
-    res = native_resolution(Ht, size) if resolution is None else as_resolution(resolution)
-    map_x, map_y = rectify_maps(Ht, size, res)
     P = res[0] * res[1]
-
-    # Tile pixels.
     tiles = list(chart.tiles)
     n_t = len(tiles)
-    tile_rc = []
-    for i, t in enumerate(tiles):
-        rr, cc = tile_pixels(Hc, t.rect_mm, inset, image_shape=src.shape)
-        if rr.size == 0:
-            raise InputError(
-                f"chart tile {t.name!r} covers no image pixel",
-                file=capture.path,
-                field="chart.corners_px",
-                value=capture.chart_corners_px.tolist(),
-                hint=f"Check the chart corners (tile {i}, rect_mm {list(t.rect_mm)})",
-            )
-        tile_rc.append((rr, cc))
 
     # Region of interest of the target: every bilinear tap, so only it is linearized; the tile
     # pixels are gathered from the frame directly.
     fx, fy = np.floor(map_x), np.floor(map_y)
-    x0 = int(min(max(0, fx.min()), w_img - 1))
-    y0 = int(min(max(0, fy.min()), h_img - 1))
-    x1 = int(max(min(w_img, fx.max() + 2), x0 + 1))
-    y1 = int(max(min(h_img, fy.max() + 2), y0 + 1))
+    x0, y0, x1, y1 = _target_window(fx, fy, h_img, w_img)
     wc, hc = x1 - x0, y1 - y0
     mx = (map_x - x0).astype(np.float32)
     my = (map_y - y0).astype(np.float32)
@@ -427,6 +463,8 @@ def sample_capture(
     ty0 = np.ascontiguousarray(np.clip(fy.astype(np.int64) - y0, 0, hc - 1).ravel())
     ty1 = np.ascontiguousarray(np.clip(fy.astype(np.int64) - y0 + 1, 0, hc - 1).ravel())
     counts = np.array([r.size for r, _ in tile_rc], dtype=np.int64)
+    # the frame rows anything reads: the frames below them need not be decoded (PNG folders)
+    rows = _rows_read(y1, tile_rc)
     tstate = _TileSampler(tile_rc, lut, sat, max_code)
     lut8 = lut.reshape(1, 256, 3) if max_code == 255 else None
 
@@ -483,7 +521,7 @@ def sample_capture(
     try:
         with Progress(disable=not progress, transient=True) as bar:
             task = bar.add_task("sampling frames", total=len(needed))
-            for idx, (rect, rsat, means, tclip) in src.map(work, sorted(needed)):
+            for idx, (rect, rsat, means, tclip) in src.map(work, sorted(needed), rows=rows):
                 fcols = frame_cols.get(idx, ())
                 if fcols:
                     block.add(rect, rsat, fcols)
