@@ -21,7 +21,7 @@ import numpy as np
 from pocketrefl._shared.numba import njit, pjit, prange
 from pocketrefl.brdf._kernels import PART_SPECULAR, eval_packed
 from pocketrefl.simulate._kernels import line_irradiance_shading, line_lobe
-from pocketrefl.svbrdf._kernels import _to_frame
+from pocketrefl.svbrdf._kernels import _to_frame, bilinear_taps
 
 INV_PI = 1.0 / math.pi
 
@@ -38,49 +38,53 @@ def from_frame(nx, ny, nz, vx, vy, vz, out):
 
 @njit
 def gather(
-    u, v, diffuse, specular, lobe_index, lobe_weight, norm_inv, normal, has_normal, jbuf, cbuf, dn
+    u,
+    v,
+    diffuse,
+    specular,
+    lobe_index,
+    lobe_weight,
+    norm_inv,
+    normal,
+    has_normal,
+    jbuf,
+    cbuf,
+    dn,
+    xs,
+    ys,
+    ws,
 ):
     """Blend the four texels around ``(u, v)``: writes d (``dn[0:3]``) and the unit shading
     normal in the local frame (``dn[3:6]``); lobe ids in ``jbuf`` and RGB coefficients
-    ``c_j`` (with 1/norm_j folded in) in ``cbuf``. Returns the number of lobes."""
+    ``c_j`` (with 1/norm_j folded in) in ``cbuf``. Returns the number of lobes. The taps are
+    :func:`~pocketrefl.svbrdf._kernels.bilinear_taps`' (scratch ``xs``, ``ys``, ``ws`` of 4)."""
     ny_, nx_ = diffuse.shape[0], diffuse.shape[1]
     k = lobe_index.shape[2]
-    fx = u * nx_ - 0.5
-    fy = v * ny_ - 0.5
-    x0 = int(math.floor(fx))
-    y0 = int(math.floor(fy))
-    ax = fx - x0
-    ay = fy - y0
     for c in range(6):
         dn[c] = 0.0
     count = 0
-    for dy in range(2):
-        for dx in range(2):
-            beta = (ax if dx else 1.0 - ax) * (ay if dy else 1.0 - ay)
-            if beta <= 0.0:
+    for t_ in range(bilinear_taps(u, v, nx_, ny_, xs, ys, ws)):
+        x, y, beta = xs[t_], ys[t_], ws[t_]
+        for c in range(3):
+            dn[c] += beta * diffuse[y, x, c]
+            dn[3 + c] += beta * normal[y, x, c] if has_normal else 0.0
+        for q in range(k):
+            w = lobe_weight[y, x, q]
+            if w <= 0.0:
                 continue
-            x = min(max(x0 + dx, 0), nx_ - 1)
-            y = min(max(y0 + dy, 0), ny_ - 1)
-            for c in range(3):
-                dn[c] += beta * diffuse[y, x, c]
-                dn[3 + c] += beta * normal[y, x, c] if has_normal else 0.0
-            for q in range(k):
-                w = lobe_weight[y, x, q]
-                if w <= 0.0:
-                    continue
-                t = lobe_index[y, x, q]
-                slot = count
-                for m in range(count):
-                    if jbuf[m] == t:
-                        slot = m
-                        break
-                if slot == count:
-                    jbuf[count] = t
-                    for c in range(3):
-                        cbuf[count, c] = 0.0
-                    count += 1
+            t = lobe_index[y, x, q]
+            slot = count
+            for m in range(count):
+                if jbuf[m] == t:
+                    slot = m
+                    break
+            if slot == count:
+                jbuf[count] = t
                 for c in range(3):
-                    cbuf[slot, c] += beta * w * specular[y, x, c] * norm_inv[t]
+                    cbuf[count, c] = 0.0
+                count += 1
+            for c in range(3):
+                cbuf[slot, c] += beta * w * specular[y, x, c] * norm_inv[t]
     if has_normal:
         nn = math.sqrt(dn[3] * dn[3] + dn[4] * dn[4] + dn[5] * dn[5])
         if nn > 0.0:
@@ -124,8 +128,25 @@ def pixel_texels(q, uv, F, wo, tex_d, tex_s, lidx, lw, norm_inv, tex_n, has_norm
     cbuf = np.empty((kmax, 3))
     dn = np.empty(6)
     wv = np.empty(3)
+    xs = np.empty(4, np.int64)
+    ys = np.empty(4, np.int64)
+    ws = np.empty(4)
     count = gather(
-        uv[q, 0], uv[q, 1], tex_d, tex_s, lidx, lw, norm_inv, tex_n, has_normal, jbuf, cbuf, dn
+        uv[q, 0],
+        uv[q, 1],
+        tex_d,
+        tex_s,
+        lidx,
+        lw,
+        norm_inv,
+        tex_n,
+        has_normal,
+        jbuf,
+        cbuf,
+        dn,
+        xs,
+        ys,
+        ws,
     )
     _local(F, q, wo[q, 0], wo[q, 1], wo[q, 2], wv)
     return count, jbuf, cbuf, dn, wv
