@@ -64,6 +64,7 @@ __all__ = [
     "MIN_FRAMES",
     "MIN_PASS_FRAMES",
     "OFF_FACTOR",
+    "HIGHLIGHT_RATIO",
 ]
 
 MIN_FRAMES = 20
@@ -258,8 +259,8 @@ def light_motion(scan: Scan, frames: NDArray[np.int64], off: int) -> tuple[str, 
             a -= 1
         while b < r.size - 1 and above[b + 1]:
             b += 1
-        w = r[a : b + 1] - 0.5 * (med + top)
-        times.append(float(np.sum(w * np.arange(a, b + 1)) / np.sum(w)) if w.sum() > 0 else k)
+        w = r[a : b + 1] - 0.5 * (med + top)  # > 0 at the peak: top >= 2 med > med
+        times.append(float(np.sum(w * np.arange(a, b + 1)) / np.sum(w)))
         weights.append(np.log(top / med) / (b - a + 1))
         xy.append(scan.centres_mm[j])
     corr = {"x": 0.0, "y": 0.0}
