@@ -6,6 +6,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pocketrefl.capture.sample import sample_capture
 from pocketrefl.capture.spec import load_capture
@@ -89,3 +91,105 @@ def test_store_reads_back_columns_in_any_block_order(tmp_path):
         np.testing.assert_array_equal(target, full[pix][:, keep])
         np.testing.assert_array_equal(sat, full_sat[pix][:, keep])
         np.testing.assert_array_equal(o, off[pix])
+
+
+def _scatter_reference(vals, flags, lengths, cols, keep, n):
+    """The block-by-block slicing the store used before its kernel (the obvious version)."""
+    t_all = keep.size
+    target = np.empty((n, t_all, 3), np.float32)
+    sat = np.zeros((n, t_all), bool)
+    a = 0
+    for nb, c0 in zip(lengths.tolist(), (np.cumsum(lengths) - lengths).tolist(), strict=True):
+        c = cols[c0 : c0 + nb]
+        target[:, c] = vals[a * n * 3 : (a + nb) * n * 3].reshape(n, nb, 3)
+        sat[:, c] = flags[a * n : (a + nb) * n].reshape(n, nb).view(bool)
+        a += nb
+    return target[:, keep], sat[:, keep]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(1, 150),
+    lengths=st.lists(st.integers(1, 6), min_size=1, max_size=9),
+    seed=st.integers(0, 2**16),
+)
+def test_scatter_blocks_is_the_block_slicing(n, lengths, seed):
+    """Any block lengths, columns in any order across blocks, dropped columns, > 64 texels."""
+    from pocketrefl.scale._kernels import scatter_blocks
+
+    rng = np.random.default_rng(seed)
+    lengths = np.array(lengths, np.int64)
+    t_all = int(lengths.sum())
+    cols = rng.permutation(t_all).astype(np.int64)
+    keep = rng.random(t_all) < 0.8
+    vals = rng.random(n * t_all * 3, dtype=np.float32)
+    flags = (rng.random(n * t_all) < 0.3).astype(np.uint8)
+    dest = np.full(t_all, -1, np.int64)
+    dest[keep] = np.arange(int(keep.sum()))
+    target = np.empty((n, int(keep.sum()), 3), np.float32)
+    sat = np.empty((n, int(keep.sum())), bool)
+    scatter_blocks(vals, flags, lengths, cols, dest, target, sat)
+    want_t, want_s = _scatter_reference(vals, flags, lengths, cols, keep, n)
+    np.testing.assert_array_equal(target, want_t)
+    np.testing.assert_array_equal(sat, want_s)
+
+
+def _small_store(tmp_path):
+    rng = np.random.default_rng(8)
+    res, T = (10, 17), 4
+    store = TileStore(tmp_path, 8)
+    store.start(res, T)
+    full = rng.random((res[0] * res[1], T, 3), dtype=np.float32)
+    return store, full
+
+
+def test_a_writer_error_is_raised_by_finish_and_the_store_stays_incomplete(tmp_path, monkeypatch):
+    from pocketrefl.scale import store as store_mod
+
+    store, full = _small_store(tmp_path)
+
+    def broken(*args):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(store_mod._kernels, "gather_tile", broken)
+    store.write(full[:, :2].transpose(1, 0, 2), np.zeros((2, full.shape[0]), bool), np.arange(2))
+    with pytest.raises(OSError, match="disk full"):
+        store.finish(np.ones(4, bool))
+    with pytest.raises(OSError, match="disk full"):
+        store.seal(np.zeros((full.shape[0], 3), np.float32))
+    assert not store.complete
+    store.close()  # idempotent
+
+
+def test_write_before_start_is_an_error(tmp_path):
+    store = TileStore(tmp_path, 8)
+    with pytest.raises(RuntimeError, match="before start"):
+        store.write(np.zeros((1, 4, 3), np.float32), np.zeros((1, 4), bool), np.arange(1))
+
+
+def test_a_truncated_tile_file_is_a_clear_error(tmp_path):
+    from pocketrefl._shared.errors import InputError
+
+    store, full = _small_store(tmp_path)
+    store.write(full.transpose(1, 0, 2), np.zeros((4, full.shape[0]), bool), np.arange(4))
+    store.finish(np.ones(4, bool))
+    store.seal(np.zeros((full.shape[0], 3), np.float32))
+    f32 = store.files(1)[0]
+    f32.write_bytes(f32.read_bytes()[:-12])
+    with pytest.raises(InputError, match="incomplete") as e:
+        store.load(1)
+    assert str(f32) in str(e.value)
+    np.testing.assert_array_equal(store.load(0)[0], full[store.tiles[0].window_pixels(17)])
+
+
+def test_warm_files_reads_and_skips_missing_files(tmp_path):
+    from pocketrefl.scale.store import warm_files
+
+    f = tmp_path / "a.bin"
+    f.write_bytes(b"x" * 100_000)
+    warm_files([tmp_path / "missing.bin", f], chunk=4096)  # no error
+    store, _ = _small_store(tmp_path / "s")
+    th = store.prefetch(0)
+    th.join(5)
+    assert not th.is_alive()
+    store.close()

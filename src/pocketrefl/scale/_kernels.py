@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from .._shared.numba import njit
+import numpy as np
+
+from .._shared.numba import njit, pjit, prange
 
 
 @njit
@@ -22,3 +24,41 @@ def gather_tile(rect, sat, pix, vals, flags):
             vals[q, j, 1] = rect[j, p, 1]
             vals[q, j, 2] = rect[j, p, 2]
             flags[q, j] = sat[j, p]
+
+
+@pjit
+def scatter_blocks(vals, flags, lengths, cols, dest, target, sat):
+    """The blocks of one tile file into its pixel-major arrays (``prange`` over runs of texels).
+
+    ``vals`` (N,) float32 and ``flags`` (N,) uint8: the tile's files, block after block, block b
+    ``(n, lengths[b], 3)`` and ``(n, lengths[b])`` for the n window texels; ``cols`` the
+    columns of the blocks, in order; ``dest[col]`` the column of ``target`` ``(n, T, 3)``
+    float32 / ``sat`` ``(n, T)`` bool it goes to, or -1 (a dropped column). Plain copies: bit
+    for bit the block-by-block slicing in :meth:`~pocketrefl.scale.store.TileStore.load`'s
+    reference (``tests/scale/test_scale_store.py``).
+    """
+    n = target.shape[0]
+    nblk = lengths.shape[0]
+    first = np.zeros(nblk + 1, np.int64)  # first column of block b in cols
+    for b in range(nblk):
+        first[b + 1] = first[b] + lengths[b]
+    # Texels in runs of 64, blocks inside: the run's rows of target and of every block stay
+    # within a few hundred pages (texel-major over whole blocks measured TLB-bound: ~0.3 s a
+    # 129 x 129 x 900 tile).
+    for c in prange((n + 63) // 64):
+        q0 = 64 * c
+        q1 = min(n, q0 + 64)
+        for b in range(nblk):
+            nb = lengths[b]
+            a = first[b]
+            for q in range(q0, q1):
+                rv = (n * a + q * nb) * 3
+                rf = n * a + q * nb
+                for jj in range(nb):
+                    d = dest[cols[a + jj]]
+                    if d < 0:
+                        continue
+                    target[q, d, 0] = vals[rv + 3 * jj]
+                    target[q, d, 1] = vals[rv + 3 * jj + 1]
+                    target[q, d, 2] = vals[rv + 3 * jj + 2]
+                    sat[q, d] = flags[rf + jj] != 0

@@ -200,15 +200,23 @@ def _run_tiles(
     workers: int | None,
     scheduler: str | None,
     progress: bool,
+    store: TileStore | None = None,
 ) -> list[dict[str, float]]:
-    """Run the pending tile tasks, locally in order or on Dask; their stage timings."""
+    """Run the pending tile tasks, locally in order or on Dask; their stage timings.
+
+    Locally, the next tile's files are read ahead (``store.prefetch``) while a tile computes:
+    its read then comes from the page cache, not the disk.
+    """
     out: list[dict[str, float]] = []
     p = asdict(params)
     with progress_bar(progress) as bar:
         task = bar.add_task("tiles", total=len(pending))
         if workers is None and scheduler is None:
-            for k in pending:
+            for i, k in enumerate(pending):
+                ahead = store.prefetch(pending[i + 1]) if store and i + 1 < len(pending) else None
                 out.append(run_tile(str(work), k, capture, p))
+                if ahead is not None:
+                    ahead.join()
                 bar.update(task, advance=1)
             return out
         from distributed import as_completed
@@ -232,7 +240,12 @@ def _sample(cap: Any, chart: Any, work: Path, resolution: Any, tile_size: int, p
     if store.complete:
         with open(folder / "meta.pkl", "rb") as fh:
             return pickle.load(fh), store, False
-    meta = sample_capture(cap, chart=chart, resolution=resolution, progress=progress, sink=store)
+    try:
+        meta = sample_capture(
+            cap, chart=chart, resolution=resolution, progress=progress, sink=store
+        )
+    finally:
+        store.close()  # the writer thread stops, whether the pass finished or raised
     off = meta.light_off.target
     meta.light_off.target = np.zeros((0, 3), np.float32)
     meta.extra["tile_size"] = int(tile_size)
@@ -301,7 +314,9 @@ def solve_tiled(
     timings.items["sample"] = (meta.n_frames, "frames")
     pending = [t.index for t in store.tiles if not _tile_file(work, t.index).is_file()]
     t0 = time.perf_counter()
-    stages = _run_tiles(work, pending, str(capture_json), params, workers, scheduler, progress)
+    stages = _run_tiles(
+        work, pending, str(capture_json), params, workers, scheduler, progress, store
+    )
     wall = time.perf_counter() - t0
     for st in stages:
         for name, sec in st.items():

@@ -11,27 +11,38 @@ samples of that tile's window to the tile's own files:
   light-off frame dropped) and the light-off frame's target texels; written last, so its
   presence means the store is complete.
 
-Plain file writes (no memory map): the process's memory holds one block of frames, never the
+Plain file writes (no memory map): the process's memory holds a few blocks of frames, never the
 ``(P, T, 3)`` array, and the page cache the kernel keeps for the files is not the process's.
+The gathering and the writes run in a writer thread of the store (the kernel holds no GIL), so
+the sampling pass goes on decoding frames while a block is written; :meth:`TileStore.finish`
+waits for it and raises what it raised.
 :meth:`TileStore.load` reads one tile back as ``(n_window, T, 3)`` float32 and ``(n_window, T)``
 bool, bit for bit the rows of the arrays an in-memory pass would have made.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
+import queue
+import threading
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .._shared.errors import InputError
 from .._shared.io import atomic_path
 from ..capture.sample import Samples
 from . import _kernels
 from .tiles import Tile, tile_layout
 
-__all__ = ["TileStore"]
+__all__ = ["TileStore", "WRITE_AHEAD", "warm_files"]
+
+#: Blocks queued for the writer thread before :meth:`TileStore.write` waits (each is one
+#: block of the sampling pass, at most 64 MiB: ``capture.sample._BLOCK_BYTES``).
+WRITE_AHEAD = 2
 
 
 class TileStore:
@@ -45,6 +56,9 @@ class TileStore:
         self._pixels: list[NDArray[np.int64]] = []
         self._blocks: list[NDArray[np.int64]] = []
         self._keep = np.zeros(0, dtype=np.bool_)
+        self._queue: queue.Queue | None = None
+        self._writer: threading.Thread | None = None
+        self._error: BaseException | None = None
         if self.complete:
             with np.load(self.folder / "index.npz") as z:
                 self._layout(tuple(int(v) for v in z["resolution"]))
@@ -66,36 +80,87 @@ class TileStore:
 
     def start(self, resolution: tuple[int, int], n_columns: int) -> None:
         """Empty the folder and lay out the tiles of a ``resolution`` map for a new pass."""
+        self.close()
         self.folder.mkdir(parents=True, exist_ok=True)
         for f in self.folder.iterdir():
             f.unlink()
         self._layout(resolution)
         self._blocks = []
         self._keep = np.ones(int(n_columns), dtype=np.bool_)
+        self._error = None
+        self._queue = queue.Queue(maxsize=WRITE_AHEAD)
+        self._writer = threading.Thread(target=self._drain, name="tile-store-writer", daemon=True)
+        self._writer.start()
 
     def write(
         self, rect: NDArray[np.float32], sat: NDArray[np.bool_], cols: NDArray[np.int64]
     ) -> None:
-        """Append a block of columns (``rect`` ``(n, P, 3)``, ``sat`` ``(n, P)``) to every tile."""
-        n = rect.shape[0]
+        """Append a block of columns (``rect`` ``(n, P, 3)``, ``sat`` ``(n, P)``) to every tile.
+
+        The block is queued for the writer thread (at most :data:`WRITE_AHEAD` wait): the
+        caller must not modify ``rect`` or ``sat`` afterwards. An error of an earlier block is
+        raised here or by :meth:`finish`.
+        """
+        if self._queue is None:
+            raise RuntimeError("TileStore.write before start")
+        self._raise()
         rect = np.ascontiguousarray(rect, dtype=np.float32)
         sat = np.ascontiguousarray(sat, dtype=np.bool_)
+        self._queue.put((rect, sat))
+        self._blocks.append(np.asarray(cols, dtype=np.int64).copy())
+
+    def _drain(self) -> None:
+        """The writer thread: gather and append the queued blocks until ``None`` arrives."""
+        q = self._queue
+        assert q is not None
+        scratch: dict[tuple[int, int], tuple[NDArray[np.float32], NDArray[np.uint8]]] = {}
+        while (item := q.get()) is not None:
+            if self._error is not None:
+                continue  # a block failed: the pass is lost; drain so the producer never blocks
+            try:
+                self._append(*item, scratch)
+            except BaseException as e:  # noqa: BLE001 - re-raised in the producer's thread
+                self._error = e
+
+    def _append(self, rect, sat, scratch) -> None:
+        n = rect.shape[0]
         for k, pix in enumerate(self._pixels):
-            vals = np.empty((pix.size, n, 3), dtype=np.float32)
-            flags = np.empty((pix.size, n), dtype=np.uint8)
+            if (pix.size, n) not in scratch:  # reused: no fresh pages to fault in per block
+                scratch[pix.size, n] = (
+                    np.empty((pix.size, n, 3), dtype=np.float32),
+                    np.empty((pix.size, n), dtype=np.uint8),
+                )
+            vals, flags = scratch[pix.size, n]
             _kernels.gather_tile(rect, sat, pix, vals, flags)
             with open(self._file(k, "f32"), "ab") as fh:
                 fh.write(memoryview(vals).cast("B"))
             with open(self._file(k, "sat"), "ab") as fh:
                 fh.write(memoryview(flags).cast("B"))
-        self._blocks.append(np.asarray(cols, dtype=np.int64).copy())
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            raise self._error
+
+    def close(self) -> None:
+        """Wait for the writer thread to write what is queued and stop it (idempotent)."""
+        if self._writer is not None:
+            assert self._queue is not None
+            self._queue.put(None)
+            self._writer.join()
+            self._writer = None
+            self._queue = None
 
     def finish(self, keep: NDArray[np.bool_]) -> None:
-        """Record the kept-column mask (the detected light-off frame's column dropped)."""
+        """Wait for the queued blocks; record the kept-column mask (the detected light-off
+        frame's column dropped). Raises the writer's error, if any."""
+        self.close()
+        self._raise()
         self._keep = np.asarray(keep, dtype=np.bool_)
 
     def seal(self, light_off_target: NDArray[np.float32]) -> None:
         """Write ``index.npz`` (blocks, kept columns, light-off texels): the store is complete."""
+        self.close()
+        self._raise()
         lengths = np.array([b.size for b in self._blocks], dtype=np.int64)
         cols = np.concatenate(self._blocks) if self._blocks else np.zeros(0, np.int64)
         with atomic_path(self.folder / "index.npz") as tmp:
@@ -111,26 +176,41 @@ class TileStore:
 
     # ------------------------------------------------------------------ reading
 
+    def files(self, k: int) -> list[Path]:
+        """The files tile ``k``'s :meth:`load` reads."""
+        return [self._file(k, "f32"), self._file(k, "sat")]
+
+    def prefetch(self, k: int) -> threading.Thread:
+        """Read tile ``k``'s files in a background thread, so that its :meth:`load` finds them
+        in the page cache (started while the tile before it computes; see :func:`warm_files`)."""
+        th = threading.Thread(target=warm_files, args=(self.files(k),), daemon=True)
+        th.start()
+        return th
+
     def load(self, k: int) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.float32]]:
         """Tile ``k``'s ``(n, T, 3)`` samples, ``(n, T)`` clipping flags, ``(n, 3)`` light-off."""
         with np.load(self.folder / "index.npz") as z:
             lengths, cols, keep, off = z["lengths"], z["cols"], z["keep"], z["light_off"]
         n = self._pixels[k].size
-        t_all = keep.size
+        dest = np.full(keep.size, -1, dtype=np.int64)
+        dest[keep] = np.arange(int(np.count_nonzero(keep)), dtype=np.int64)
         vals = np.fromfile(self._file(k, "f32"), dtype=np.float32)
         flags = np.fromfile(self._file(k, "sat"), dtype=np.uint8)
-        target = np.empty((n, t_all, 3), dtype=np.float32)
-        sat = np.zeros((n, t_all), dtype=np.bool_)
-        a = 0
-        for nb, c0 in zip(lengths.tolist(), np.cumsum(lengths) - lengths, strict=True):
-            c: slice | NDArray[np.int64] = cols[c0 : c0 + nb]
-            if nb and (np.diff(c) == 1).all():  # a run of consecutive columns: a slice
-                c = slice(int(c[0]), int(c[0]) + nb)
-            target[:, c] = vals[a * n * 3 : (a + nb) * n * 3].reshape(n, nb, 3)
-            sat[:, c] = flags[a * n : (a + nb) * n].reshape(n, nb).view(np.bool_)
-            a += nb
-        if not keep.all():
-            target, sat = target[:, keep], sat[:, keep]
+        want = n * int(lengths.sum())
+        for f, got, per in (
+            (self._file(k, "f32"), vals.size, 3),
+            (self._file(k, "sat"), flags.size, 1),
+        ):
+            if got != want * per:
+                raise InputError(
+                    f"a tile file of the sample store is incomplete ({got} values, "
+                    f"{want * per} expected)",
+                    file=f,
+                    hint="Delete the work folder (.<output>.work) and run again",
+                )
+        target = np.empty((n, int(dest.max()) + 1, 3), dtype=np.float32)
+        sat = np.empty((n, target.shape[1]), dtype=np.bool_)
+        _kernels.scatter_blocks(vals, flags, lengths, cols, dest, target, sat)
         return target, sat, off[self._pixels[k]]
 
     def tile_samples(self, meta: Samples, k: int) -> Samples:
@@ -143,3 +223,19 @@ class TileStore:
             light_off=dataclasses.replace(meta.light_off, target=off),
             resolution=self.tiles[k].window_shape,
         )
+
+
+def warm_files(paths: list[Path], chunk: int = 8 * 2**20) -> None:
+    """Read ``paths`` once and throw the bytes away: the kernel keeps them in its page cache.
+
+    A freshly written tile file is read back at the disk's speed (~350 MB/s on the
+    development VM, whose page cache does not keep written pages); read ahead by this while
+    the tile before it computes, the :meth:`TileStore.load` of it takes ~0.3 s/GB instead.
+    ``posix_fadvise(WILLNEED)`` measured no effect there. Missing files are skipped (the load
+    raises).
+    """
+    buf = bytearray(chunk)
+    for p in paths:
+        with contextlib.suppress(OSError), open(p, "rb", buffering=0) as fh:
+            while fh.readinto(buf):
+                pass
