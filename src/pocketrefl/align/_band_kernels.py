@@ -123,7 +123,8 @@ def dtw_band_lanes(p3, q3, match_only, lam, lo, hi, off, E, ins, kdel, eleft, ed
     """Banded ``_dtw_lanes``: L pixels in lock-step over the rows lo..hi; lane index last.
 
     q3 (m, L) float64, match_only (m, L) uint8, lo / hi (n,) int64 a repaired band, off (n+1,)
-    its ragged offsets, scratch E (m, L) float64, ins (m, L) int64, kdel, eleft, ediag (L,),
+    its ragged offsets, scratch E (m, L) float64, ins (m, L) and kdel (L,) integer (int32 in
+    the kernels), eleft, ediag (L,),
     output pred (>= off[n], L) uint8. The total cost of lane l is left in E[m-1, l].
     """
     n = p3.shape[0]

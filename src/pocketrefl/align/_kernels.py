@@ -9,8 +9,8 @@ Indices here are 0-based: cell (i, j) is the paper's (i + 1, j + 1); the paper's
 column 0 are the implicit values "infinite" and the origin E[-1, -1] = 0.
 
 Memory per sequence pair: one uint8 predecessor per cell (n * m bytes), one rolling row of E
-(float64) and one rolling row of insertion counters (int64), both of length m; the deletion
-counter runs along the row as a scalar. E and the insertion counters are updated in place: the
+(float64) and one rolling row of insertion counters (int64; int32 in the lane kernels), both of
+length m; the deletion counter runs along the row as a scalar. E and the insertion counters are updated in place: the
 value above (i - 1, j) is read before it is overwritten and carried as the next cell's diagonal.
 
 Step codes stored in the predecessor matrix: 0 match (from (i-1, j-1)), 1 insertion (from
@@ -287,8 +287,9 @@ def cell_lanes(L, pi, lam, Ej, insj, q3j, moj, predij, ediag, eleft, kdel):
     The counters may be any integer type that holds n + m (the lane kernels use int32: half
     the memory traffic of int64, the same values). The step code is formed arithmetically
     (2 td + (ti and not td)) and the counters by selects: no short-circuit branch is left in
-    the lane loop, which measured ~1.2x faster on real sequences than the ``if``/``else``
-    chain, with bit-identical E and codes.
+    the lane loop. On one 64-lane group of the full-frame benchmark capture that measured
+    0.82 -> 1.0 G cells/s (one core, best of 12), and 1.0-1.15x on a whole 129 x 129 tile's
+    ``align_grid``, with bit-identical E, codes and paths.
     """
     for l in range(L):
         up = Ej[l]
@@ -317,8 +318,8 @@ def cell_lanes(L, pi, lam, Ej, insj, q3j, moj, predij, ediag, eleft, kdel):
 def _dtw_lanes(p3, q3, match_only, lam, width, E, ins, kdel, eleft, ediag, pred):
     """``dtw_core`` for LANES pixels in lock-step; arrays carry the lane index last.
 
-    q3 (m, L) float64, match_only (m, L) uint8, E (m, L) float64, ins (m, L) int64, scratch
-    kdel, eleft, ediag (L,), pred (n, m, L) uint8. The total cost of lane l is left in
+    q3 (m, L) float64, match_only (m, L) uint8, E (m, L) float64, ins (m, L) integer (int32
+    in the kernels), scratch kdel (L,) integer, eleft, ediag (L,), pred (n, m, L) uint8. The total cost of lane l is left in
     E[m-1, l]. Same expressions as ``dtw_core``, with the branches turned into selects.
     """
     n = p3.shape[0]
