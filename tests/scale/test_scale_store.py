@@ -193,3 +193,19 @@ def test_warm_files_reads_and_skips_missing_files(tmp_path):
     th.join(5)
     assert not th.is_alive()
     store.close()
+
+
+def test_an_index_that_misses_a_column_is_a_clear_error(tmp_path):
+    from pocketrefl._shared.errors import InputError
+
+    store, full = _small_store(tmp_path)
+    store.write(full.transpose(1, 0, 2), np.zeros((4, full.shape[0]), bool), np.arange(4))
+    store.finish(np.ones(4, bool))
+    store.seal(np.zeros((full.shape[0], 3), np.float32))
+    with np.load(tmp_path / "index.npz") as z:
+        doc = dict(z)
+    doc["cols"] = np.array([0, 1, 1, 3])  # column 2 never written
+    np.savez(tmp_path / "index.npz", **doc)
+    with pytest.raises(InputError, match="every column once") as e:
+        store.load(0)
+    assert "index.npz" in str(e.value)

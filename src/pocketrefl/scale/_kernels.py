@@ -42,9 +42,10 @@ def scatter_blocks(vals, flags, lengths, cols, dest, target, sat):
     first = np.zeros(nblk + 1, np.int64)  # first column of block b in cols
     for b in range(nblk):
         first[b + 1] = first[b] + lengths[b]
-    # Texels in runs of 64, blocks inside: the run's rows of target and of every block stay
-    # within a few hundred pages (texel-major over whole blocks measured TLB-bound: ~0.3 s a
-    # 129 x 129 x 900 tile).
+    # Texels in runs of 64 (one prange item each), blocks inside: a run's rows of target and
+    # of every block stay within a few hundred pages. A 129 x 129 x 900 tile of the full-frame
+    # benchmark took 0.17 s (2 threads) against 0.25-0.45 s for the numpy slicing per block
+    # this replaces; the rest of a load is first-touch page faults of the fresh arrays.
     for c in prange((n + 63) // 64):
         q0 = 64 * c
         q1 = min(n, q0 + 64)

@@ -196,6 +196,13 @@ class TileStore:
         dest[keep] = np.arange(int(np.count_nonzero(keep)), dtype=np.int64)
         vals = np.fromfile(self._file(k, "f32"), dtype=np.float32)
         flags = np.fromfile(self._file(k, "sat"), dtype=np.uint8)
+        if cols.size != keep.size or not np.array_equal(np.sort(cols), np.arange(keep.size)):
+            raise InputError(
+                "the sample store's index does not list every column once",
+                file=self.folder / "index.npz",
+                field="cols",
+                hint="Delete the work folder (.<output>.work) and run again",
+            )
         want = n * int(lengths.sum())
         for f, got, per in (
             (self._file(k, "f32"), vals.size, 3),
