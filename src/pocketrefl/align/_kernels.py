@@ -10,8 +10,9 @@ column 0 are the implicit values "infinite" and the origin E[-1, -1] = 0.
 
 Memory per sequence pair: one uint8 predecessor per cell (n * m bytes), one rolling row of E
 (float64) and one rolling row of insertion counters (int64; int32 in the lane kernels), both of
-length m; the deletion counter runs along the row as a scalar. E and the insertion counters are updated in place: the
-value above (i - 1, j) is read before it is overwritten and carried as the next cell's diagonal.
+length m; the deletion counter runs along the row as a scalar. E and the insertion counters are
+updated in place: the value above (i - 1, j) is read before it is overwritten and carried as the
+next cell's diagonal.
 
 Step codes stored in the predecessor matrix: 0 match (from (i-1, j-1)), 1 insertion (from
 (i-1, j), the reference advances alone), 2 deletion (from (i, j-1), the source advances alone).
@@ -319,8 +320,9 @@ def _dtw_lanes(p3, q3, match_only, lam, width, E, ins, kdel, eleft, ediag, pred)
     """``dtw_core`` for LANES pixels in lock-step; arrays carry the lane index last.
 
     q3 (m, L) float64, match_only (m, L) uint8, E (m, L) float64, ins (m, L) integer (int32
-    in the kernels), scratch kdel (L,) integer, eleft, ediag (L,), pred (n, m, L) uint8. The total cost of lane l is left in
-    E[m-1, l]. Same expressions as ``dtw_core``, with the branches turned into selects.
+    in the kernels), scratch kdel (L,) integer, eleft, ediag (L,), pred (n, m, L) uint8. The
+    total cost of lane l is left in E[m-1, l]. Same expressions as ``dtw_core``, with the
+    branches turned into selects.
     """
     n = p3.shape[0]
     m = q3.shape[0]

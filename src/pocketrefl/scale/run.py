@@ -213,7 +213,9 @@ def _run_tiles(
         task = bar.add_task("tiles", total=len(pending))
         if workers is None and scheduler is None:
             for i, k in enumerate(pending):
-                ahead = store.prefetch(pending[i + 1]) if store and i + 1 < len(pending) else None
+                ahead = None
+                if store is not None and i + 1 < len(pending):
+                    ahead = store.prefetch(pending[i + 1])
                 out.append(run_tile(str(work), k, capture, p))
                 if ahead is not None:
                     ahead.join()

@@ -192,8 +192,9 @@ class TileStore:
         with np.load(self.folder / "index.npz") as z:
             lengths, cols, keep, off = z["lengths"], z["cols"], z["keep"], z["light_off"]
         n = self._pixels[k].size
+        n_keep = int(np.count_nonzero(keep))
         dest = np.full(keep.size, -1, dtype=np.int64)
-        dest[keep] = np.arange(int(np.count_nonzero(keep)), dtype=np.int64)
+        dest[keep] = np.arange(n_keep, dtype=np.int64)
         vals = np.fromfile(self._file(k, "f32"), dtype=np.float32)
         flags = np.fromfile(self._file(k, "sat"), dtype=np.uint8)
         if cols.size != keep.size or not np.array_equal(np.sort(cols), np.arange(keep.size)):
@@ -215,8 +216,8 @@ class TileStore:
                     file=f,
                     hint="Delete the work folder (.<output>.work) and run again",
                 )
-        target = np.empty((n, int(dest.max()) + 1, 3), dtype=np.float32)
-        sat = np.empty((n, target.shape[1]), dtype=np.bool_)
+        target = np.empty((n, n_keep, 3), dtype=np.float32)
+        sat = np.empty((n, n_keep), dtype=np.bool_)
         _kernels.scatter_blocks(vals, flags, lengths, cols, dest, target, sat)
         return target, sat, off[self._pixels[k]]
 
