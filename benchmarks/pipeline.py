@@ -189,11 +189,12 @@ def _kernels(diag: dict, n_px: int, n_scipy: int, repeat: int) -> dict:
     B = np.where(B_sat, 0.0, diag["B"])
     R, R_sat = al.warped, al.flags
 
-    def solve():
-        return solve_pixels(a, B, R, B_sat=B_sat, R_sat=R_sat, neighbourhoods=nb)
+    def solve(prune=True):
+        return solve_pixels(a, B, R, B_sat=B_sat, R_sat=R_sat, neighbourhoods=nb, prune=prune)
 
     solve()
     t_solve = _best(solve, repeat)
+    t_every = _best(lambda: solve(prune=False), repeat)  # every candidate solved (the paper)
     Ps = min(n_scipy, len(idx))
     # scipy loop: components saturated in the pixel or in any reference dropped (solve_pixels
     # drops those of the neighbourhood's references only: about the same work per nnls call).
@@ -212,6 +213,7 @@ def _kernels(diag: dict, n_px: int, n_scipy: int, repeat: int) -> dict:
         "dtw_ratio": t_dtai / t_serial,
         "dtw_parallel_ratio": t_dtai / t_par,
         "nnls_us_per_pixel": ours_us,
+        "nnls_unpruned_us_per_pixel": t_every / len(idx) * 1e6,
         "scipy_nnls_us_per_pixel": scipy_us,
         "nnls_ratio": scipy_us / ours_us,
         "kernels": {
@@ -367,6 +369,7 @@ def _print(out: dict, key: str) -> None:
         ("dtaidistance warping_path_fast", out["dtaidistance_cells_per_s"] / 1e9, "G cells/s"),
         ("ratio (1 thread / dtaidistance)", out["dtw_ratio"], "x"),
         ("solve_pixels", out["nnls_us_per_pixel"], "µs/pixel"),
+        ("solve_pixels, every candidate solved", out["nnls_unpruned_us_per_pixel"], "µs/pixel"),
         (
             f"scipy.optimize.nnls loop ({kk['scipy_pixels']} px)",
             out["scipy_nnls_us_per_pixel"],

@@ -25,7 +25,8 @@
 JSON (``--json``): ``workloads`` -> ``"256x256x900"`` (cols x rows x frames of the passes)
 -> ``total_s``, ``stages_s``, ``stage_pixels_per_s``, ``pixels_per_s``, ``peak_mem_mb``,
 ``ratio_to_decode``, ``tiles``; ``dtw_cells_per_s`` (1 thread), ``dtw_parallel_cells_per_s``,
-``dtaidistance_cells_per_s``, ``nnls_us_per_pixel``, ``scipy_nnls_us_per_pixel``, ``decode_s``.
+``dtaidistance_cells_per_s``, ``nnls_us_per_pixel`` (and ``nnls_unpruned_us_per_pixel``: every
+candidate solved), ``scipy_nnls_us_per_pixel``, ``decode_s``.
 Timings on a shared machine are contended: the load average is recorded with them.
 """
 
@@ -238,7 +239,8 @@ def _print(out: dict) -> None:
             f"{out['dtw_parallel_ratio']:.1f} x"
         )
         print(
-            f"NNLS {out['nnls_us_per_pixel']:.1f} µs/px; scipy loop "
+            f"NNLS {out['nnls_us_per_pixel']:.1f} µs/px "
+            f"({out['nnls_unpruned_us_per_pixel']:.1f} solving every candidate); scipy loop "
             f"{out['scipy_nnls_us_per_pixel']:.0f} µs/px: {out['nnls_ratio']:.0f} x"
         )
     print(f"({out['note']}; {out['benchmark_s']:.0f} s in all)")

@@ -143,3 +143,36 @@ def test_errors():
         nnls(np.ones((3, 2)), np.ones(4))
     with pytest.raises(ShapeError):
         nnls_gram_batch(np.ones((2, 3, 3)), np.ones((2, 3)), np.ones(3))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(1, 9),
+    st.integers(0, 2**32 - 1),
+    st.sampled_from(["random", "collinear", "zero column"]),
+)
+def test_ls_lower_bound_never_exceeds_the_nnls_residual(n, seed, kind):
+    """``ls_lower_bound`` (the pruning bound of solve_pixels_kernel) is at most the NNLS
+    residual (scipy's, and the Gram-form kernel's), equals the unconstrained least-squares
+    residual less its margin where the columns are independent, and is 0 where they are not."""
+    from pocketrefl.reconstruct._kernels import PRUNE_MARGIN, ls_lower_bound
+
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(30, n)) * rng.uniform(0.1, 10.0, n)
+    if kind == "collinear" and n > 1:
+        A[:, -1] = 2.0 * A[:, 0]
+    if kind == "zero column":
+        A[:, rng.integers(n)] = 0.0
+    y = rng.normal(size=30)
+    G, h, yty = A.T @ A, A.T @ y, float(y @ y)
+    lb = ls_lower_bound(G, h, yty, np.empty((n, n)), np.empty(n))
+    _, r_scipy = scipy.optimize.nnls(A, y)
+    _, r_gram = nnls_gram(G, h, yty)
+    assert 0.0 <= lb <= r_scipy**2 * (1 + 1e-12) and lb <= r_gram
+    degenerate = (kind == "collinear" and n > 1) or kind == "zero column"
+    if degenerate:
+        assert lb == 0.0
+    else:
+        ls = np.linalg.lstsq(A, y, rcond=None)[0]
+        r_ls = float(np.sum((y - A @ ls) ** 2))
+        np.testing.assert_allclose(lb, max(r_ls - PRUNE_MARGIN * yty, 0.0), atol=1e-9 * yty)

@@ -314,3 +314,49 @@ def test_one_call_equals_slices_and_reports_progress(chart, monkeypatch):
         got = getattr(whole, name)
         want = np.concatenate([getattr(p, name) for p in parts])
         assert got.dtype == want.dtype and got.tobytes() == want.tobytes(), name
+
+
+def _same_bits(x, y, name):
+    x, y = np.asarray(x), np.asarray(y)
+    assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), name
+
+
+@pytest.mark.parametrize("case", ["model", "noise", "saturated", "dependent"])
+def test_pruning_keeps_the_result_bit_for_bit(chart, case):
+    """The lower-bound pruning (prune=True, the default) picks the neighbourhood, weights and
+    residuals that solving every candidate does (prune=False), bit for bit: on model pixels, on
+    noisy ones, with saturated pixel and chart components (both Gram paths), and with a chart
+    whose references include exact duplicates (nearly singular Gram matrices, no bound)."""
+    a, B, nb = chart
+    rng = np.random.default_rng(21)
+    P = 60
+    R_sat = B_sat = None
+    if case == "model":
+        R, _ = synthesize(a, B, nb, P, rng, sparse=True)
+    else:
+        R = (
+            rng.uniform(0.02, 0.5, (P, 1, 3)) * a[None, :, None]
+            + rng.uniform(0, 1, (P, 1, 3)) * B[rng.integers(0, J, P)][:, :, None]
+            + 0.05 * rng.normal(size=(P, T, 3))
+        )
+    if case == "saturated":
+        R_sat = rng.random((P, T)) < 0.04
+        R_sat[:5, 50:300] = True  # more than half dropped: the recomputed Gram matrices
+        B_sat = rng.random((J, T)) < 0.02
+        B_sat[2, 150:230] = True
+    if case == "dependent":
+        B = B.copy()
+        B[5] = B[4]  # duplicate references: singular Gram matrices, the bound says nothing
+        B[7] = 0.5 * B[6] + 0.5 * B[8]
+        nb = candidate_neighbourhoods(B, k=K, samples=3000)
+    kw = dict(R_sat=R_sat, B_sat=B_sat, neighbourhoods=nb)
+    pruned = solve_pixels(a, B, R, **kw)
+    every = solve_pixels(a, B, R, prune=False, **kw)
+    for name in FIELDS:
+        _same_bits(getattr(pruned, name), getattr(every, name), name)
+
+
+def test_prune_must_be_a_bool(chart):
+    a, B, nb = chart
+    with pytest.raises(InputError, match="prune"):
+        solve_pixels(a, B, np.ones((1, T, 3)), neighbourhoods=nb, prune=1)

@@ -31,6 +31,12 @@ DEP_TOL = 1e-12
 W_TOL = 1e-10
 # Pixels are processed in blocks of this many per prange iteration; scratch is per block.
 BLOCK = 32
+# Pruning of the candidate neighbourhoods by a lower bound (``solve_pixels_kernel``): the
+# unconstrained least-squares residual bounds the NNLS residual from below. It is used only
+# where every squared Cholesky pivot of the Gram matrix is at least PRUNE_PIVOT times its
+# diagonal (its rounding error is then below ~1e-8 of y.y), and lowered by PRUNE_MARGIN * y.y.
+PRUNE_PIVOT = 1e-6
+PRUNE_MARGIN = 1e-6
 
 
 @njit
@@ -71,6 +77,38 @@ def _cholesky_solve(G, h, pidx, npass, L, z):
             acc -= L[c, a] * z[c]
         z[a] = acc / L[a, a]
     return last_rel
+
+
+@njit
+def ls_lower_bound(G, h, yty, L, v):
+    """A lower bound on ``min_{u >= 0} ||y - A u||^2`` from the unconstrained least squares.
+
+    ``yty - h^T G^{-1} h`` (the residual of the unconstrained minimum, which no constrained one
+    can beat) through the Cholesky factor ``L`` of ``G`` ((n, n) scratch) and ``v = L^{-1} h``
+    ((n,) scratch), less ``PRUNE_MARGIN * yty`` for its rounding; 0.0 (no information) if a
+    squared pivot falls below ``PRUNE_PIVOT`` times its diagonal (a nearly dependent column,
+    whose rounding error could exceed the margin). Never negative.
+    """
+    n = G.shape[0]
+    for a in range(n):
+        for b in range(a + 1):
+            acc = G[a, b]
+            for c in range(b):
+                acc -= L[a, c] * L[b, c]
+            if a == b:
+                if not acc > PRUNE_PIVOT * G[a, a]:
+                    return 0.0
+                L[a, a] = np.sqrt(acc)
+            else:
+                L[a, b] = acc / L[b, b]
+    vv = 0.0
+    for a in range(n):
+        acc = h[a]
+        for c in range(a):
+            acc -= L[a, c] * v[c]
+        v[a] = acc / L[a, a]
+        vv += v[a] * v[a]
+    return max(yty - vv - PRUNE_MARGIN * yty, 0.0)
 
 
 @njit
@@ -351,10 +389,15 @@ def solve_pixels_kernel(
     smask,
     sptr,
     sidx,
+    gptr,
+    gidx,
+    fgptr,
+    fgidx,
     R,
     Rsat,
     Q,
     n_colour,
+    prune,
     out_u,
     out_nb,
     out_dcol,
@@ -373,10 +416,15 @@ def solve_pixels_kernel(
         (``X_F`` = columns ``[0, members+1]`` of ``XT``): the chart Gram matrix restricted to F.
     smask : (S, T) uint8, 1 where some member of F is saturated (the set S_F).
     sptr, sidx : CSR lists of S_F (``sidx[sptr[f]:sptr[f+1]]``).
+    gptr, gidx : CSR lists of the frame groups: the frames where some reference is saturated,
+        grouped by which references are (group g is ``gidx[gptr[g]:gptr[g+1]]``).
+    fgptr, fgidx : CSR lists of the groups that make up S_F (those saturating a member of F).
     R : (P, T, 3) float64, pixel samples with the pixel's saturated components set to 0.
     Rsat : (P, T) uint8, 1 = saturated/invalid component of the pixel.
     Q : (P, J+1, 3) float64, ``X R_p`` per channel (projections over the pixel's valid t).
     n_colour : int, samples averaged for the colour estimate (Eq. 15).
+    prune : bool, skip the NNLS of candidates whose lower bound (:func:`ls_lower_bound`) shows
+        they cannot win (the result is the same; False solves every candidate).
     out_u : (P, k+1) float64, out: ``[u_0, u_1..u_k]`` of the best neighbourhood.
     out_nb : (P,) int64, out: best neighbourhood (-1 if the pixel has no valid component).
     out_dcol, out_scol : (P, 3) float64, out: unit colours d0, s0.
@@ -391,7 +439,17 @@ def solve_pixels_kernel(
     whole downdate ``Delta = sum_{t in Rsat} x x^T`` ((J+1)^2) is formed once and corrected
     by the few ``t in Rsat and S_F``. Where the pixel drops more than half the components, each
     block is recomputed over V instead. The projections are corrected by subtracting the
-    ``t in S_F, not Rsat``.
+    ``t in S_F, not Rsat``: S_F is the union of the frame groups that saturate a member of F,
+    so the pixel's projections over each group are formed once and each candidate subtracts
+    its groups' (a candidate's own loop over S_F was a third of the kernel's time).
+
+    Pruning: every candidate's Gram system is formed first, with a lower bound on its score
+    (its unconstrained least-squares residual per valid component, which no NNLS solution can
+    beat; :func:`ls_lower_bound`). The NNLS then runs in increasing order of the bounds and
+    stops at the first bound above the best score so far: the candidates left can neither win
+    nor tie. The winner is the one the sequential loop over all candidates keeps (least score,
+    ties to the earlier candidate), so the outputs are the same bit for bit; on the full-frame
+    capture about 5 of the 21 candidates are solved per pixel.
     """
     P = R.shape[0]
     T = R.shape[1]
@@ -399,6 +457,7 @@ def solve_pixels_kernel(
     S = members.shape[0]
     k = members.shape[1]
     n = k + 1
+    ngrp = gptr.shape[0] - 1
     nblk = (P + BLOCK - 1) // BLOCK
     for blk in prange(nblk):
         # per-block (per-thread) scratch
@@ -411,8 +470,14 @@ def solve_pixels_kernel(
         Delta = np.empty((J1, J1))
         Mloc = np.empty((n, n))
         qloc = np.empty((n, 3))
-        G = np.empty((n, n))
-        h = np.empty(n)
+        Pgrp = np.empty((ngrp, J1, 3))
+        ygrp = np.empty(ngrp)
+        Gs = np.empty((S, n, n))
+        hs = np.empty((S, n))
+        ytys = np.empty(S)
+        nvs = np.empty(S, dtype=np.int64)
+        bound = np.empty(S)
+        order = np.empty(S, dtype=np.int64)
         x = np.empty(n)
         L = np.empty((n, n))
         z = np.empty(n)
@@ -464,7 +529,29 @@ def solve_pixels_kernel(
                         if xi != 0.0:
                             for j in range(i + 1):
                                 Delta[i, j] += xi * xt[j]
-            best_score = np.inf
+            # the pixel's projections and squared norms over each frame group (valid t only)
+            for g in range(ngrp):
+                pg = Pgrp[g]
+                for j in range(J1):
+                    for c in range(3):
+                        pg[j, c] = 0.0
+                yg = 0.0
+                for a in range(gptr[g], gptr[g + 1]):
+                    t = gidx[a]
+                    if sat[t] != 0:
+                        continue
+                    r0 = r[t, 0]
+                    r1 = r[t, 1]
+                    r2 = r[t, 2]
+                    yg += r0 * r0 + r1 * r1 + r2 * r2
+                    xt = XT[t]
+                    for j in range(J1):
+                        xj = xt[j]
+                        pg[j, 0] += xj * r0
+                        pg[j, 1] += xj * r1
+                        pg[j, 2] += xj * r2
+                ygrp[g] = yg
+            # A: every candidate's Gram system and a lower bound on its score
             for f in range(S):
                 rows[0] = 0
                 for i in range(k):
@@ -476,7 +563,9 @@ def solve_pixels_kernel(
                     if sat[sidx[a]] != 0:
                         n_both += 1
                 nv = T - (s1 - s0) - (nsat - n_both)
+                nvs[f] = nv
                 if nv <= 0:
+                    bound[f] = np.inf
                     continue
                 if not recompute:
                     mf = MF[f]
@@ -511,45 +600,64 @@ def solve_pixels_kernel(
                             xi = xt[rows[i]]
                             for j in range(i + 1):
                                 Mloc[i, j] += xi * xt[rows[j]]
-                # right-hand side: projections over the pixel's valid t, minus t in S_F
+                # right-hand side: projections over the pixel's valid t, minus t in S_F (the
+                # union of the frame groups that saturate a member of F)
                 yty = yty_pix
                 for i in range(n):
                     for c in range(3):
                         qloc[i, c] = Q[p, rows[i], c]
-                for a in range(s0, s1):
-                    t = sidx[a]
-                    if sat[t] != 0:
-                        continue
-                    r0 = r[t, 0]
-                    r1 = r[t, 1]
-                    r2 = r[t, 2]
-                    yty -= r0 * r0 + r1 * r1 + r2 * r2
-                    xt = XT[t]
+                for a in range(fgptr[f], fgptr[f + 1]):
+                    g = fgidx[a]
+                    yty -= ygrp[g]
+                    pg = Pgrp[g]
                     for i in range(n):
-                        xi = xt[rows[i]]
-                        qloc[i, 0] -= xi * r0
-                        qloc[i, 1] -= xi * r1
-                        qloc[i, 2] -= xi * r2
+                        ri = rows[i]
+                        qloc[i, 0] -= pg[ri, 0]
+                        qloc[i, 1] -= pg[ri, 1]
+                        qloc[i, 2] -= pg[ri, 2]
                 if yty < 0.0:
                     yty = 0.0
+                Gf = Gs[f]
+                hf = hs[f]
                 # colour-weighted Gram matrix and right-hand side of Eq. 16
-                G[0, 0] = dd * Mloc[0, 0]
+                Gf[0, 0] = dd * Mloc[0, 0]
                 for i in range(1, n):
-                    G[i, 0] = ds * Mloc[i, 0]
-                    G[0, i] = G[i, 0]
+                    Gf[i, 0] = ds * Mloc[i, 0]
+                    Gf[0, i] = Gf[i, 0]
                     for j in range(1, i + 1):
-                        G[i, j] = ss * Mloc[i, j]
-                        G[j, i] = G[i, j]
-                h[0] = dcol[0] * qloc[0, 0] + dcol[1] * qloc[0, 1] + dcol[2] * qloc[0, 2]
+                        Gf[i, j] = ss * Mloc[i, j]
+                        Gf[j, i] = Gf[i, j]
+                hf[0] = dcol[0] * qloc[0, 0] + dcol[1] * qloc[0, 1] + dcol[2] * qloc[0, 2]
                 for i in range(1, n):
-                    h[i] = scol[0] * qloc[i, 0] + scol[1] * qloc[i, 1] + scol[2] * qloc[i, 2]
-                res = nnls_gram_core(G, h, yty, x, L, z, w, sd, flags, pidx)
+                    hf[i] = scol[0] * qloc[i, 0] + scol[1] * qloc[i, 1] + scol[2] * qloc[i, 2]
+                ytys[f] = yty
+                bound[f] = ls_lower_bound(Gf, hf, yty, L, z) / nv if prune else 0.0
+            # B: NNLS in increasing order of the bounds, until a bound exceeds the best score
+            # (no later candidate can then win or tie); the winner is the sequential one: the
+            # least score, ties to the earlier neighbourhood.
+            for f in range(S):
+                a = f
+                while a > 0 and bound[order[a - 1]] > bound[f]:
+                    order[a] = order[a - 1]
+                    a -= 1
+                order[a] = f
+            best_score = np.inf
+            best_f = S
+            for a in range(S):
+                f = order[a]
+                if bound[f] > best_score:
+                    break
+                nv = nvs[f]
+                if nv <= 0:
+                    continue
+                res = nnls_gram_core(Gs[f], hs[f], ytys[f], x, L, z, w, sd, flags, pidx)
                 score = res / nv
-                if score < best_score:
+                if score < best_score or (score == best_score and f < best_f):
                     best_score = score
+                    best_f = f
                     out_nb[p] = f
                     for i in range(n):
                         out_u[p, i] = x[i]
                     out_res[p] = res
-                    out_yty[p] = yty
+                    out_yty[p] = ytys[f]
                     out_nvalid[p] = nv

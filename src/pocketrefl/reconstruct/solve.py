@@ -169,6 +169,29 @@ def _nonfinite(
         )
 
 
+def _frame_groups(Bs: NDArray[np.bool_] | None, nb: NDArray[np.int64], T: int):
+    """The frames where a reference saturates, grouped by which do; each candidate's groups.
+
+    Returns CSR lists (gptr, gidx) of the groups' frames (increasing) and (fgptr, fgidx) of the
+    groups whose saturated references meet each candidate F: their union is S_F.
+    """
+    empty = np.zeros(0, np.int64)
+    if Bs is None or not Bs.any():
+        return np.zeros(1, np.int64), empty, np.zeros(nb.shape[0] + 1, np.int64), empty
+    frames = np.flatnonzero(Bs.any(axis=0))
+    sigs, gid = np.unique(Bs[:, frames].T, axis=0, return_inverse=True)
+    gid = gid.ravel()
+    order = np.argsort(gid, kind="stable")
+    gptr = np.zeros(len(sigs) + 1, np.int64)
+    gptr[1:] = np.cumsum(np.bincount(gid, minlength=len(sigs)))
+    gidx = np.ascontiguousarray(frames[order].astype(np.int64))
+    hits = sigs[:, nb].any(axis=2).T  # (S, groups): group g saturates a member of F
+    fgptr = np.zeros(nb.shape[0] + 1, np.int64)
+    fgptr[1:] = np.cumsum(hits.sum(axis=1))
+    fgidx = np.ascontiguousarray(np.nonzero(hits)[1].astype(np.int64))
+    return gptr, gidx, fgptr, fgidx
+
+
 def solve_pixels(
     a: ArrayLike,
     B: ArrayLike,
@@ -178,6 +201,7 @@ def solve_pixels(
     R_sat: ArrayLike | None = None,
     neighbourhoods: ArrayLike,
     n_colour: int = 10,
+    prune: bool = True,
     progress: Callable[[int], None] | None = None,
 ) -> SolveResult:
     """Reconstruct d, s and the local lobe weights of every pixel (Eqs. 14-16, Ren et al. 2011).
@@ -203,6 +227,10 @@ def solve_pixels(
         :func:`~pocketrefl.reconstruct.neighbourhoods.candidate_neighbourhoods`.
     n_colour : int, default 10
         Number of least / most luminous samples averaged for the colours (Eq. 15; the paper's 10).
+    prune : bool, default True
+        Skip the NNLS of the candidates that a lower bound (their unconstrained least-squares
+        residual) shows cannot win. The result is the same bit for bit; False solves every
+        candidate, as the paper describes (a check, and a baseline for the benchmarks).
     progress : callable, optional
         Called with the number of pixels finished after each chunk of :data:`CHUNK` pixels
         (the calls sum to the pixel count). One call over all pixels equals, bit for bit, calls
@@ -255,6 +283,9 @@ def solve_pixels(
     if isinstance(n_colour, bool) or not isinstance(n_colour, numbers.Integral) or n_colour < 1:
         raise InputError("n_colour must be an integer >= 1", field="n_colour", value=n_colour)
     n_colour = int(n_colour)
+    if not isinstance(prune, bool | np.bool_):
+        raise InputError("prune must be True or False", field="prune", value=prune)
+    prune = bool(prune)
     nb = _check_neighbourhoods(neighbourhoods, J)
     S, k = nb.shape
 
@@ -273,6 +304,7 @@ def solve_pixels(
     sptr = np.zeros(S + 1, dtype=np.int64)
     sptr[1:] = np.cumsum(smask.sum(axis=1, dtype=np.int64))
     sidx = np.ascontiguousarray(np.nonzero(smask)[1].astype(np.int64))
+    gptr, gidx, fgptr, fgidx = _frame_groups(Bs, nb, T)
 
     u = np.empty((P, k + 1))
     best = np.empty(P, dtype=np.int64)
@@ -305,10 +337,15 @@ def solve_pixels(
             smask,
             sptr,
             sidx,
+            gptr,
+            gidx,
+            fgptr,
+            fgidx,
             Rc,
             sat,
             Q,
             n_colour,
+            prune,
             u[p0:p1],
             best[p0:p1],
             dcol[p0:p1],
