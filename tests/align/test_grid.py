@@ -324,6 +324,34 @@ def test_align_grid_equals_align_batch_on_smooth_shifts(ry, rx, step, band, enve
     )
 
 
+def test_a_coarse_cell_runs_as_one_lane_group_whatever_its_size(monkeypatch):
+    """The cells along a grid's last row and column hold more than 64 texels at step 8 (here 70
+    and 77 of a 25 x 25 grid): each runs as one group of up to BAND_LANES_MAX lanes, and the
+    result is the same, bit for bit, as splitting it into groups of 64 and a remainder (the
+    lanes of a cell share its band under ``envelope``; each lane's DP is its own)."""
+    import pocketrefl.align._band_kernels as bk
+    from pocketrefl.align.grid import _lane_groups, coarse_axis
+
+    ry = rx = 25
+    ys, xs = coarse_axis(ry, 8), coarse_axis(rx, 8)
+    coarse = np.zeros(ry * rx, bool)
+    coarse[(ys[:, None] * rx + xs[None, :]).ravel()] = True
+    rest = np.flatnonzero(~coarse).astype(np.int64)
+    _, gstart = _lane_groups(rest, rx, ys, xs)
+    sizes = np.diff(gstart)
+    assert sizes.size == 9 and sorted(set(sizes.tolist())) == [63, 70, 77]
+    p, q, x, f = _shifting_grid(ry, rx, 160, noise=0.02)
+    one = align_grid(p, q, x, grid_shape=(ry, rx), flags=f, band=32, step=8)
+    monkeypatch.setattr(bk, "BAND_LANES_MAX", bk.BAND_LANES)
+    _, gstart64 = _lane_groups(rest, rx, ys, xs)
+    assert np.diff(gstart64).max() == 64 and gstart64.size - 1 == 9 + 5
+    split = align_grid(p, q, x, grid_shape=(ry, rx), flags=f, band=32, step=8)
+    _assert_same(one, split)
+    np.testing.assert_array_equal(one.fallback_reason, split.fallback_reason)
+    assert one.cells == split.cells
+    _assert_same(one, align_batch(p, q, x, flags=f))
+
+
 def test_align_grid_falls_back_where_the_band_binds():
     # One texel with a far-off peak: its true path leaves any band about its neighbours'.
     p, q, x, f = _shifting_grid(12, 12, 160, noise=0.0)

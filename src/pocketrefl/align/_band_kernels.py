@@ -58,8 +58,12 @@ __all__ = [
     "full_pixels_kernel",
 ]
 
-#: Pixels per lock-step group of the banded kernel (see ``band_grid_kernel``).
+#: Pixels per lock-step group of the banded kernel (see ``band_grid_kernel``): a coarse cell
+#: of up to BAND_LANES_MAX texels runs as one group of that many lanes (rounded up to a
+#: multiple of LANE_ROUND), a bigger one in groups of BAND_LANES.
 BAND_LANES = 64
+BAND_LANES_MAX = 96
+LANE_ROUND = 8
 _INF = np.inf
 
 
@@ -351,11 +355,14 @@ def _band_range(
     n = p3.shape[0]
     m = Q.shape[1]
     C = X.shape[2]
-    L = BAND_LANES
-    q3L = np.empty((m, L))
-    moL = np.empty((m, L), np.uint8)
-    EL = np.empty((m, L))
-    insL = np.empty((m, L), np.int32)
+    # Lane scratch for the widest group, viewed per group as C-contiguous (rows, Lg) arrays.
+    L = LANE_ROUND
+    for g in range(g0, g1, gstep):
+        L = max(L, -(-(gstart[g + 1] - gstart[g]) // LANE_ROUND) * LANE_ROUND)
+    q3buf = np.empty(m * L)
+    mobuf = np.empty(m * L, np.uint8)
+    Ebuf = np.empty(m * L)
+    insbuf = np.empty(m * L, np.int32)
     kdel = np.empty(L, np.int32)
     eleft = np.empty(L)
     ediag = np.empty(L)
@@ -369,7 +376,7 @@ def _band_range(
     path_i = np.empty(n + m, np.int64)
     path_j = np.empty(n + m, np.int64)
     acc = np.empty(C)
-    pred = np.empty((cap, L), np.uint8)
+    predbuf = np.empty(cap * L, np.uint8)
     PI = np.empty((L, n + m), np.int64)
     PJ = np.empty((L, n + m), np.int64)
     hL = np.empty(L, np.int64)
@@ -395,9 +402,15 @@ def _band_range(
                     hi[i] = c1 + width
         band_repair(lo, hi, m)
         S = band_offsets(lo, hi, off)
-        if S > pred.shape[0]:
-            pred = np.empty((S, L), np.uint8)
-        for l in range(L):
+        Lg = -(-cnt // LANE_ROUND) * LANE_ROUND
+        if S * Lg > predbuf.shape[0]:
+            predbuf = np.empty(S * Lg, np.uint8)
+        pred = predbuf[: S * Lg].reshape((S, Lg))
+        q3L = q3buf[: m * Lg].reshape((m, Lg))
+        moL = mobuf[: m * Lg].reshape((m, Lg))
+        EL = Ebuf[: m * Lg].reshape((m, Lg))
+        insL = insbuf[: m * Lg].reshape((m, Lg))
+        for l in range(Lg):
             if l < cnt:
                 _prepare_source(Q[idx[k0 + l]], use_tau, tau, q3, mo)
                 for j in range(m):
@@ -464,7 +477,8 @@ def band_grid_kernel(
 ):
     """Banded alignment of the pixels ``idx`` (int64) about their coarse neighbours' warps.
 
-    Lane group g is ``idx[gstart[g]:gstart[g+1]]`` (at most BAND_LANES pixels, one coarse cell).
+    Lane group g is ``idx[gstart[g]:gstart[g+1]]`` (pixels of one coarse cell, at most
+    BAND_LANES_MAX; the group runs that many lanes rounded up to a multiple of LANE_ROUND).
     The group searches the union of its pixels' bands: with ``envelope``, rows
     [min - width, max + width] of the four surrounding coarse warps (the same for a whole
     coarse cell); else |j - round(c(i))| <= width about each pixel's bilinear centre c.

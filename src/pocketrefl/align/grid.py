@@ -228,8 +228,10 @@ def _full_subset(idx, p3, q, use_tau, tau, lam, x, f, out):
 def _lane_groups(idx, rx, ys, xs):
     """Order pixels by coarse cell (they share the four coarse neighbours); lane groups.
 
-    Returns the reordered pixels and gstart: group g is idx[gstart[g]:gstart[g + 1]], at most
-    BAND_LANES pixels of one coarse cell (row-major inside it).
+    Returns the reordered pixels and gstart: group g is idx[gstart[g]:gstart[g + 1]], pixels
+    of one coarse cell (row-major inside it): the whole cell if it has at most BAND_LANES_MAX
+    pixels (the cells along a window's last row and column hold 70-77 at step 8: one group of
+    up to 80 lanes instead of 64 lanes and a second group of 6-13), else groups of BAND_LANES.
     """
     y, x = idx // rx, idx % rx
     a = np.clip(np.searchsorted(ys, y, side="right") - 1, 0, max(ys.size - 2, 0))
@@ -238,9 +240,13 @@ def _lane_groups(idx, rx, ys, xs):
     order = np.argsort(cell, kind="stable")
     idx, cell = idx[order], cell[order]
     L = _band_kernels.BAND_LANES
+    L_max = _band_kernels.BAND_LANES_MAX
     starts = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
     ends = np.r_[starts[1:], idx.size]
-    gstart = [np.arange(s, e, L) for s, e in zip(starts.tolist(), ends.tolist(), strict=True)]
+    gstart = [
+        np.arange(s, e, L if e - s > L_max else L_max)
+        for s, e in zip(starts.tolist(), ends.tolist(), strict=True)
+    ]
     gstart = np.r_[np.concatenate(gstart), idx.size].astype(np.int64)
     return np.ascontiguousarray(idx), gstart
 
