@@ -268,7 +268,7 @@ def _loop(p, q, x, f, **kw):
 )
 def test_batch_equals_per_pixel_loop(n, m, band):
     rng = np.random.default_rng(n * m)
-    P = 150  # two full lane groups of 64 and a partial one
+    P = 150  # one share: 2 lock-step groups of 75 pixels in 80 lanes; two shares: 1 each
     t = np.arange(m)
     shifts = rng.integers(-5, 6, P)
     q = gaussian(t[None, :], m / 2 + shifts[:, None], 3) + 0.1 * rng.random((P, m))
@@ -389,3 +389,37 @@ def test_batch_bad_input():
         align_batch(p, badq, x)
     with pytest.raises(InputError, match="empty"):
         align_batch(p, np.zeros((0, 6)), np.zeros((0, 6, 3)))
+
+
+@pytest.mark.parametrize("P", [1, 9, 81, 150, 161])
+def test_batch_results_do_not_depend_on_shares_or_groups(P):
+    """align_batch_kernel splits P pixels into ``nchunks`` equal shares and each share into
+    equal lock-step groups of at most LANES_MAX lanes, rounded up to a multiple of LANE_ROUND
+    with dummy lanes: every split gives the same results, bit for bit (each lane's DP is its
+    own), and they equal the serial twin's."""
+    from pocketrefl.align import _kernels
+    from pocketrefl.align.dtw import _batch_inputs, _batch_outputs, _cubed, _options
+
+    rng = np.random.default_rng(P)
+    n = m = 60
+    t = np.arange(m)
+    q = gaussian(t[None, :], m / 2 + rng.integers(-6, 7, P)[:, None], 4) + 0.05 * rng.random(
+        (P, m)
+    )
+    p_ = gaussian(np.arange(n), n / 2, 4)
+    x = rng.random((P, m, 3)).astype(np.float32)
+    f = rng.random((P, m)) < 0.1
+    pp, qq, xx, ff, _ = _batch_inputs(p_, q, x, f)
+    lam, use_tau, tau, _ = _options(pp, m, None, 0.5, None)
+    p3 = _cubed(pp)
+    runs = []
+    for nchunks in (1, 2, 3, 7):
+        out = _batch_outputs(P, n, 3)
+        _kernels.align_batch_kernel(p3, qq, use_tau, tau, lam, m, xx, ff, *out, min(nchunks, P))
+        runs.append(out)
+    serial = _batch_outputs(P, n, 3)
+    _kernels.align_batch_serial(p3, qq, use_tau, tau, lam, m, xx, ff, *serial)
+    runs.append(serial)
+    for out in runs[1:]:
+        for a, b in zip(runs[0], out, strict=True):
+            assert a.tobytes() == b.tobytes()

@@ -532,7 +532,7 @@ def band_grid_kernel(
 def full_pixels_kernel(idx, p3, Q, use_tau, tau, lam, X, F, warped, out_flags, pos, cost, relaxed):
     """Full search of a few pixels ``idx`` one at a time (scalar ``dtw_core``), ``prange``.
 
-    For lists too short to fill the 64-lane groups of ``align_batch_kernel`` (the idle lanes
+    For lists too short to fill the lock-step groups of ``align_batch_kernel`` (the idle lanes
     would cost as much as real ones). Bit-identical to it per pixel.
     """
     n = p3.shape[0]

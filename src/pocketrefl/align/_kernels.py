@@ -24,8 +24,9 @@ Measured on the development machine (Xeon, 2 cores, contended; one core, 900 x 9
 only): scalar pair ~0.33 G cells/s; 8 / 32 / 64 / 128 lanes ~0.44 / 0.70 / 0.85 / 0.9 G cells/s
 (below 32 lanes the per-cell-column overhead of the lane loop dominates; LLVM emits 4-wide
 AVX2/AVX-512VL code for it). End to end (with back-trace and warp) 64 lanes measured 1.35-1.45x
-faster than 32, so 64 it is, at (LANES + 1) * n * m bytes of scratch per thread (~53 MB at
-900 x 900). float32 E was measured no faster (~0.7 G cells/s at 64 lanes) and would break
+faster than 32, so groups of ~64 it is: a share of P pixels runs in ceil(P / LANES_MAX)
+groups of equal size (at most LANES_MAX = 80 lanes, rounded up to a multiple of LANE_ROUND), at
+(LANES_MAX + 1) * n * m bytes of scratch per thread (~66 MB at 900 x 900). float32 E was measured no faster (~0.7 G cells/s at 64 lanes) and would break
 bit-equality with the float64 reference, so everything runs in float64.
 """
 
@@ -48,6 +49,8 @@ __all__ = [
 ]
 
 LANES = 64
+LANES_MAX = 80
+LANE_ROUND = 8
 _INF = np.inf
 
 
@@ -379,21 +382,40 @@ def _finish_pixel(
 
 @njit
 def _align_range(
-    start, stop, p3, Q, use_tau, tau, lam, width, X, F, warped, out_flags, pos, cost, relaxed, predL
+    start,
+    stop,
+    p3,
+    Q,
+    use_tau,
+    tau,
+    lam,
+    width,
+    X,
+    F,
+    warped,
+    out_flags,
+    pos,
+    cost,
+    relaxed,
+    predflat,
 ):
     """Align pixels start..stop-1 with one set of scratch buffers (one thread's share).
 
-    predL (n, m, LANES) uint8 is the big scratch (the lanes' predecessors), owned by the calling
-    thread and reused across its shares; the small scratch is allocated here.
+    The share runs in ``ceil(N / LANES_MAX)`` lock-step groups of (nearly) equal size, each
+    with its size rounded up to a multiple of LANE_ROUND lanes (the extra lanes are dummies):
+    289 pixels are 4 groups of 72-73, not 4 of 64 and one of 33 in 64 lanes. Each lane's DP
+    is its own, so the grouping does not change any result. ``predflat`` (>= n m LANES_MAX)
+    uint8 is the big scratch (the lanes' predecessors), owned by the calling thread and viewed
+    as (n, m, lanes) per group; the small scratch is allocated here.
     """
     n = p3.shape[0]
     m = Q.shape[1]
     C = X.shape[2]
-    L = LANES
-    q3L = np.empty((m, L))
-    moL = np.empty((m, L), np.uint8)
-    EL = np.empty((m, L))
-    insL = np.empty((m, L), np.int32)
+    L = LANES_MAX
+    q3buf = np.empty(m * L)
+    mobuf = np.empty(m * L, np.uint8)
+    Ebuf = np.empty(m * L)
+    insbuf = np.empty(m * L, np.int32)
     kdel = np.empty(L, np.int32)
     eleft = np.empty(L)
     ediag = np.empty(L)
@@ -410,17 +432,25 @@ def _align_range(
     lo = np.zeros(n, np.int64)
     hi = np.full(n, m - 1, np.int64)
     off = np.arange(n, dtype=np.int64) * m
-    pred2 = predL.reshape((n * m, L))
     PI = np.empty((L, n + m), np.int64)
     PJ = np.empty((L, n + m), np.int64)
     hL = np.empty(L, np.int64)
     tL = np.empty(L, np.bool_)
-    k = start
-    while k < stop:
-        # A group of up to L pixels in lock-step; missing lanes of the last group are dummies
-        # (zero source, no match-only cells) whose results are discarded.
-        g = min(L, stop - k)
-        for l in range(L):
+    N = stop - start
+    ngroups = -(-N // L)
+    for grp in range(ngroups):
+        # A group of g pixels in lock-step over Lg lanes; the extra lanes are dummies (zero
+        # source, no match-only cells) whose results are discarded.
+        k = start + grp * N // ngroups
+        g = start + (grp + 1) * N // ngroups - k
+        Lg = -(-g // LANE_ROUND) * LANE_ROUND
+        q3L = q3buf[: m * Lg].reshape((m, Lg))
+        moL = mobuf[: m * Lg].reshape((m, Lg))
+        EL = Ebuf[: m * Lg].reshape((m, Lg))
+        insL = insbuf[: m * Lg].reshape((m, Lg))
+        predL = predflat[: n * m * Lg].reshape((n, m, Lg))
+        pred2 = predflat[: n * m * Lg].reshape((n * m, Lg))
+        for l in range(Lg):
             if l < g:
                 _prepare_source(Q[k + l], use_tau, tau, q3, match_only)
                 for j in range(m):
@@ -462,7 +492,6 @@ def _align_range(
                 relaxed,
                 s,
             )
-        k += g
 
 
 @pjit
@@ -473,18 +502,19 @@ def align_batch_kernel(
 
     p3 (n,) float64; Q (P, m) float32/64 matching signals; X (P, m, C) float32/64 calibrated;
     F (P, m) bool; outputs warped (P, n, C) float32, out_flags (P, n) bool, pos (P, n) float32,
-    cost (P,) float64, relaxed (P,) bool. Scratch: about (LANES + 1) * n * m bytes per thread
-    with one share per thread (the predecessors of one lane group), never P * n * m.
+    cost (P,) float64, relaxed (P,) bool. Scratch: about (LANES_MAX + 1) * n * m bytes per
+    thread with one share per thread (the predecessors of one lane group), never P * n * m.
+    The shares are equal in pixels (each then runs in equal groups, ``_align_range``): 289
+    pixels on 2 threads are 2 groups of 72-73 each, where whole 64-lane groups gave one thread
+    3 groups and the other 2.
     """
     P = Q.shape[0]
-    groups = (P + LANES - 1) // LANES
     # One predecessor scratch per share (the caller makes one share per thread), allocated and
     # page-faulted once per call rather than once per lane group.
-    pred_all = np.empty((nchunks, p3.shape[0], Q.shape[1], LANES), np.uint8)
+    pred_all = np.empty((nchunks, p3.shape[0] * Q.shape[1] * LANES_MAX), np.uint8)
     for c in prange(nchunks):
-        # Shares are whole lane groups, so only the very last group can be partial.
-        start = min(P, (c * groups // nchunks) * LANES)
-        stop = min(P, ((c + 1) * groups // nchunks) * LANES)
+        start = c * P // nchunks
+        stop = (c + 1) * P // nchunks
         _align_range(
             start,
             stop,
@@ -510,7 +540,7 @@ def align_batch_serial(
     p3, Q, use_tau, tau, lam, width, X, F, warped, out_flags, pos, cost, relaxed
 ):
     """Serial twin of :func:`align_batch_kernel` (for benchmarks and debugging)."""
-    predL = np.empty((p3.shape[0], Q.shape[1], LANES), np.uint8)
+    predL = np.empty(p3.shape[0] * Q.shape[1] * LANES_MAX, np.uint8)
     _align_range(
         0,
         Q.shape[0],

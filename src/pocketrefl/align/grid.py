@@ -65,8 +65,10 @@ from .dtw import AlignResult, _batch_inputs, _batch_outputs, _cubed, _options, _
 
 __all__ = ["GridAlignResult", "align_grid", "dtw_path_centred", "band_rows", "coarse_axis"]
 
-#: Below this many pixels a 64-lane group of the full kernel costs more than scalar runs.
+#: Below this many pixels the lanes of the full kernel cost more than scalar runs.
 _SCALAR_BELOW = 24
+#: The full kernel's shares (one per thread) hold at least this many pixels each.
+_MIN_SHARE = 16
 
 
 @dataclass(frozen=True)
@@ -199,10 +201,9 @@ def _full_subset(idx, p3, q, use_tau, tau, lam, x, f, out):
     warped, out_flags, pos, cost, relaxed = out
     if idx.size == 0:
         return
-    L = _kernels.LANES
-    head = idx.size - idx.size % L
-    if idx.size - head >= _SCALAR_BELOW:
-        head = idx.size
+    # Lock-step lanes (balanced shares of equal groups, align_batch_kernel) unless there are
+    # too few pixels to fill them; then one scalar search per pixel.
+    head = idx.size if idx.size >= _SCALAR_BELOW else 0
     if head:
         h_idx = idx[:head]
         qs, xs, fs = q[h_idx], x[h_idx], f[h_idx]
@@ -212,7 +213,7 @@ def _full_subset(idx, p3, q, use_tau, tau, lam, x, f, out):
         ps = np.empty((head, n), np.float32)
         cs = np.empty(head)
         rs = np.empty(head, np.bool_)
-        nchunks = max(1, min(numba.get_num_threads(), -(-head // L)))
+        nchunks = max(1, min(numba.get_num_threads(), head // _MIN_SHARE))
         width = max(n, q.shape[1])
         _kernels.align_batch_kernel(
             p3, qs, use_tau, tau, lam, width, xs, fs, w, of, ps, cs, rs, nchunks
