@@ -101,8 +101,11 @@ def test_resume_after_a_failed_tile(res, scale_capture, in_memory, tmp_path, mon
 
 
 def test_resume_after_a_failed_sampling_pass(res, scale_capture, in_memory, tmp_path, monkeypatch):
+    import pocketrefl.capture.sample as sample_mod
+
     out = tmp_path / "svbrdf"
-    _fail_on_call(monkeypatch, TileStore, "write", 2)
+    monkeypatch.setattr(sample_mod, "_BLOCK_BYTES", 1)  # one frame per block: many writes
+    _fail_on_call(monkeypatch, TileStore, "write_codes", 2)
     with pytest.raises(Boom):
         reconstruct(scale_capture, out, resolution=res, tile_size=16, progress=False)
     assert not TileStore(run.work_folder(out) / "samples", 16).complete

@@ -27,12 +27,15 @@ def _detected_light_off(capture, folder):
     return folder
 
 
+@pytest.mark.parametrize("codes", [False, True])
 @pytest.mark.parametrize("detected", [False, True])
-def test_store_tiles_equal_the_in_memory_samples(res, scale_capture, tmp_path, detected):
+def test_store_tiles_equal_the_in_memory_samples(res, scale_capture, tmp_path, detected, codes):
+    """Both kinds of store: the float samples of every tile's window, or the codes of the
+    target's image window resampled per tile (``codes``, what ``solve_tiled`` uses)."""
     folder = _detected_light_off(scale_capture, tmp_path / "cap") if detected else scale_capture
     cap = load_capture(folder)
     whole = sample_capture(cap, resolution=res, progress=False)
-    store = TileStore(tmp_path / "samples", 16)
+    store = TileStore(tmp_path / "samples", 16, codes=codes)
     assert not store.complete
     meta = sample_capture(cap, resolution=res, progress=False, sink=store)
     store.seal(meta.light_off.target)
@@ -43,6 +46,7 @@ def test_store_tiles_equal_the_in_memory_samples(res, scale_capture, tmp_path, d
     np.testing.assert_array_equal(meta.tiles, whole.tiles)
     np.testing.assert_array_equal(meta.frame_indices, whole.frame_indices)
     again = TileStore(tmp_path / "samples", 16)  # reopened from its index
+    assert again.wants_codes is codes
     assert [t.window_shape for t in again.tiles] == [t.window_shape for t in store.tiles]
     for t in again.tiles:
         s = again.tile_samples(meta, t.index)
@@ -209,3 +213,30 @@ def test_an_index_that_misses_a_column_is_a_clear_error(tmp_path):
     with pytest.raises(InputError, match="every column once") as e:
         store.load(0)
     assert "index.npz" in str(e.value)
+
+
+def test_a_truncated_codes_file_is_a_clear_error(res, scale_capture, tmp_path):
+    from pocketrefl._shared.errors import InputError
+
+    cap = load_capture(scale_capture)
+    store = TileStore(tmp_path / "samples", 16, codes=True)
+    meta = sample_capture(cap, resolution=res, progress=False, sink=store)
+    store.seal(meta.light_off.target)
+    codes = tmp_path / "samples" / "codes.bin"
+    codes.write_bytes(codes.read_bytes()[:-3])
+    with pytest.raises(InputError, match="incomplete") as e:
+        TileStore(tmp_path / "samples", 16).load(0)
+    assert str(codes) in str(e.value)
+
+
+def test_a_codes_store_is_a_fraction_of_the_float_samples(res, scale_capture, tmp_path):
+    """The point of the codes store: the target's image window in codes, not the map's texels
+    in float32 (and a flag), when the map is finer than the image."""
+    cap = load_capture(scale_capture)
+    sizes = {}
+    for codes in (False, True):
+        store = TileStore(tmp_path / str(codes), 16, codes=codes)
+        meta = sample_capture(cap, resolution=(2 * res[0], 2 * res[1]), progress=False, sink=store)
+        store.seal(meta.light_off.target)
+        sizes[codes] = sum(f.stat().st_size for f in (tmp_path / str(codes)).iterdir())
+    assert sizes[True] < 0.5 * sizes[False], sizes

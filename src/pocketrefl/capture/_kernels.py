@@ -39,6 +39,18 @@ def texel_clipped(crop, ty0, ty1, tx0, tx1, sat, out):
 
 
 @njit
+def texel_clipped_box(crop, ya, yb, xa, xb, ty0, ty1, tx0, tx1, sat, out):
+    """:func:`texel_clipped` where every tap lies in ``crop[ya:yb, xa:xb]`` (a window of the
+    map's texels): the mask is formed over that box only, the flags are the same."""
+    m = np.zeros((yb, xb), dtype=np.bool_)
+    for y in range(ya, yb):
+        for x in range(xa, xb):
+            m[y, x] = crop[y, x, 0] >= sat or crop[y, x, 1] >= sat or crop[y, x, 2] >= sat
+    for p in range(out.shape[0]):
+        out[p] = m[ty0[p], tx0[p]] or m[ty0[p], tx1[p]] or m[ty1[p], tx0[p]] or m[ty1[p], tx1[p]]
+
+
+@njit
 def _trimmed_sum_sorted(v, lo, hi):
     """Sequential float64 sum of ``v[lo:hi]`` (``hi > lo``), starting from ``v[lo]``."""
     acc = np.float64(v[lo])

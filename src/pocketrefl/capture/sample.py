@@ -200,6 +200,101 @@ _BLOCK_BYTES = 64 * 2**20
 """Upper bound of that gathering buffer (fewer frames per block for very large maps)."""
 
 
+@dataclass
+class Rectifier:
+    """The target's samples of one frame from the codes of its image window (the crop).
+
+    ``crop`` = ``frame[y0:y1, x0:x1]`` (every bilinear tap of the map's texels): linearized
+    through ``lut`` (``cv2.LUT`` for 8-bit codes, per-channel tables otherwise), resampled at
+    the texels by ``cv2.remap`` (bilinear, maps ``mx``, ``my`` relative to the crop), and each
+    texel flagged where a channel of one of its 4 taps is at or above ``sat``. A
+    :class:`SampleSink` with ``wants_codes`` stores the crops and resamples a window of the map
+    later with :meth:`window`, bit for bit what :meth:`__call__` gives those texels.
+    """
+
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+    mx: NDArray[np.float32]
+    my: NDArray[np.float32]
+    tx0: NDArray[np.int64]
+    tx1: NDArray[np.int64]
+    ty0: NDArray[np.int64]
+    ty1: NDArray[np.int64]
+    lut: NDArray[np.float32]
+    sat: int
+
+    @property
+    def crop_shape(self) -> tuple[int, int]:
+        return (self.y1 - self.y0, self.x1 - self.x0)
+
+    def _linear(self, crop: NDArray[Any]) -> NDArray[np.float32]:
+        if self.lut.shape[0] == 256:  # 8-bit codes
+            return cv2.LUT(crop, self.lut.reshape(1, 256, 3))
+        lin = np.empty(crop.shape, dtype=np.float32)
+        for c in range(3):
+            lin[..., c] = self.lut[:, c][crop[..., c]]
+        return lin
+
+    def __call__(self, crop: NDArray[Any]) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+        """``(P, 3)`` linear samples and ``(P,)`` clipping flags of every texel of the map."""
+        lin = self._linear(crop)
+        rect = cv2.remap(lin, self.mx, self.my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        rsat = np.empty(self.ty0.shape[0], dtype=np.bool_)
+        _kernels.texel_clipped(crop, self.ty0, self.ty1, self.tx0, self.tx1, self.sat, rsat)
+        return rect.reshape(-1, 3), rsat
+
+    def window(self, r0: int, r1: int, c0: int, c1: int) -> WindowRectifier:
+        """The same for the texels ``[r0:r1, c0:c1]`` of the map only (row-major)."""
+        return WindowRectifier(self, r0, r1, c0, c1)
+
+
+class WindowRectifier:
+    """:class:`Rectifier` of a window of the map, from the crop's pixels that window reads.
+
+    ``box`` = (ya, yb, xa, xb): the crop rows and columns holding every tap of the window's
+    texels. :meth:`__call__` takes those pixels of the crop (``(yb - ya, xb - xa, 3)``) and
+    places them in a crop-sized buffer, so the maps, the taps and the border handling are the
+    whole map's: the results are the whole map's at those texels, bit for bit.
+    """
+
+    def __init__(self, rect: Rectifier, r0: int, r1: int, c0: int, c1: int) -> None:
+        self.rect = rect
+        self.mx = np.ascontiguousarray(rect.mx[r0:r1, c0:c1])
+        self.my = np.ascontiguousarray(rect.my[r0:r1, c0:c1])
+        rx = rect.mx.shape[1]
+        pix = (np.arange(r0, r1)[:, None] * rx + np.arange(c0, c1)[None, :]).ravel()
+        self.ty0, self.ty1 = rect.ty0[pix], rect.ty1[pix]
+        self.tx0, self.tx1 = rect.tx0[pix], rect.tx1[pix]
+        ya, yb = int(self.ty0.min()), int(self.ty1.max()) + 1
+        xa, xb = int(self.tx0.min()), int(self.tx1.max()) + 1
+        self.box = (ya, yb, xa, xb)
+
+    def buffers(self, dtype: Any) -> tuple[NDArray[Any], NDArray[np.float32]]:
+        """Crop-sized code and linear buffers for :meth:`__call__` (one pair per thread)."""
+        shape = (*self.rect.crop_shape, 3)
+        return np.zeros(shape, dtype=dtype), np.zeros(shape, dtype=np.float32)
+
+    def __call__(
+        self, pixels: NDArray[Any], bufs: tuple[NDArray[Any], NDArray[np.float32]]
+    ) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+        """The window's ``(n, 3)`` samples and ``(n,)`` flags from ``pixels`` (the box's codes).
+
+        Only the box is linearized and masked: the other pixels of the buffers are never a
+        tap of the window's texels."""
+        ya, yb, xa, xb = self.box
+        codes, lin = bufs
+        codes[ya:yb, xa:xb] = pixels
+        lin[ya:yb, xa:xb] = self.rect._linear(codes[ya:yb, xa:xb])
+        rect = cv2.remap(lin, self.mx, self.my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        rsat = np.empty(self.ty0.shape[0], dtype=np.bool_)
+        _kernels.texel_clipped_box(
+            codes, ya, yb, xa, xb, self.ty0, self.ty1, self.tx0, self.tx1, self.rect.sat, rsat
+        )
+        return rect.reshape(-1, 3), rsat
+
+
 class _TileSampler:
     """Robust means and clipping flags of every chart tile of a frame (one kernel call).
 
@@ -289,6 +384,31 @@ class _ColumnBlock:
         self.slots, self.cols, self.n = [], [], 0
 
 
+class _CodeBlock:
+    """Frames' crops (their codes) gathered, then handed to a ``wants_codes`` sink."""
+
+    def __init__(self, sink: Any, k: int, shape: tuple[int, int, int], dtype: Any) -> None:
+        self.sink = sink
+        self.crops = np.empty((max(k, 1), *shape), dtype=dtype)
+        self.slots: list[int] = []
+        self.cols: list[int] = []
+        self.n = 0
+
+    def add(self, crop: NDArray[Any], _: Any, cols: list[int]) -> None:
+        if self.n == self.crops.shape[0]:
+            self.flush()
+        self.crops[self.n] = crop
+        self.slots += [self.n] * len(cols)
+        self.cols += cols
+        self.n += 1
+
+    def flush(self) -> None:
+        if self.slots:
+            slots = np.array(self.slots, dtype=np.int64)
+            self.sink.write_codes(self.crops[slots], np.array(self.cols, np.int64))
+        self.slots, self.cols, self.n = [], [], 0
+
+
 class SampleSink(Protocol):
     """Where :func:`sample_capture` puts the target samples instead of ``(P, T, 3)`` arrays.
 
@@ -298,6 +418,13 @@ class SampleSink(Protocol):
     (indices into the columns of the passes, the light-off frame included). ``finish``
     receives the ``(T_all,)`` mask of the columns kept (False only at a detected light-off
     frame) once every block is written.
+
+    A sink with a true ``wants_codes`` attribute gets the frames' codes instead:
+    ``start_codes(resolution, n_columns, rectifier)`` (a :class:`Rectifier`, which turns the
+    codes into the samples) replaces ``start``, and ``write_codes(crops, cols)`` with ``crops``
+    ``(n, h, w, 3)`` (each column's ``frame[y0:y1, x0:x1]``) replaces ``write``. The codes of
+    the target's image window are a fraction of its float samples when the map is finer than
+    the image (1280 x 720 texels of a 400 x 298-pixel target: 0.32 GB against 10.8 GB).
     """
 
     def start(self, resolution: tuple[int, int], n_columns: int) -> None: ...
@@ -442,7 +569,6 @@ def sample_capture(
     max_code = src.max_code
     sat = capture.saturation_for(max_code)
     lut = linearize_lut(capture.camera_response, max_code)
-    lut_c = [np.ascontiguousarray(lut[:, c]) for c in range(3)]
 
     size, Ht, Hc, res, map_x, map_y, tile_rc = _sampling_geometry(
         capture, chart, src.shape, resolution, inset
@@ -456,32 +582,34 @@ def sample_capture(
     fx, fy = np.floor(map_x), np.floor(map_y)
     x0, y0, x1, y1 = _target_window(fx, fy, h_img, w_img)
     wc, hc = x1 - x0, y1 - y0
-    mx = (map_x - x0).astype(np.float32)
-    my = (map_y - y0).astype(np.float32)
-    tx0 = np.ascontiguousarray(np.clip(fx.astype(np.int64) - x0, 0, wc - 1).ravel())
-    tx1 = np.ascontiguousarray(np.clip(fx.astype(np.int64) - x0 + 1, 0, wc - 1).ravel())
-    ty0 = np.ascontiguousarray(np.clip(fy.astype(np.int64) - y0, 0, hc - 1).ravel())
-    ty1 = np.ascontiguousarray(np.clip(fy.astype(np.int64) - y0 + 1, 0, hc - 1).ravel())
+    rectifier = Rectifier(
+        x0,
+        y0,
+        x1,
+        y1,
+        (map_x - x0).astype(np.float32),
+        (map_y - y0).astype(np.float32),
+        np.ascontiguousarray(np.clip(fx.astype(np.int64) - x0, 0, wc - 1).ravel()),
+        np.ascontiguousarray(np.clip(fx.astype(np.int64) - x0 + 1, 0, wc - 1).ravel()),
+        np.ascontiguousarray(np.clip(fy.astype(np.int64) - y0, 0, hc - 1).ravel()),
+        np.ascontiguousarray(np.clip(fy.astype(np.int64) - y0 + 1, 0, hc - 1).ravel()),
+        np.ascontiguousarray(lut, dtype=np.float32),
+        int(sat),
+    )
     counts = np.array([r.size for r, _ in tile_rc], dtype=np.int64)
     # the frame rows anything reads: the frames below them need not be decoded (PNG folders)
     rows = _rows_read(y1, tile_rc)
     tstate = _TileSampler(tile_rc, lut, sat, max_code)
-    lut8 = lut.reshape(1, 256, 3) if max_code == 255 else None
+    # A sink that stores the crops' codes (the tile store) gets them instead of the samples.
+    codes = bool(getattr(sink, "wants_codes", False))
 
     def work(idx: int, img: NDArray[Any]) -> _FrameSamples:
         """Everything of one frame (runs in a worker thread: cv2 and the kernels drop the GIL)."""
         crop = img[y0:y1, x0:x1]
-        if lut8 is not None:
-            lin = cv2.LUT(crop, lut8)
-        else:
-            lin = np.empty((hc, wc, 3), dtype=np.float32)
-            for c in range(3):
-                lin[..., c] = lut_c[c][crop[..., c]]
-        rect = cv2.remap(lin, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        rect = rect.reshape(P, 3)
-        rsat = np.empty(P, dtype=np.bool_)
-        _kernels.texel_clipped(crop, ty0, ty1, tx0, tx1, sat, rsat)
         means, tclip = tstate(img)
+        if codes:
+            return np.ascontiguousarray(crop), None, means, tclip
+        rect, rsat = rectifier(crop)
         return rect, rsat, means, tclip
 
     # Frame selection.
@@ -508,10 +636,17 @@ def sample_capture(
     tsat = np.zeros((n_t, T), dtype=np.bool_)
     lamb = chart.index(chart.lambertian.name)
     off: tuple[float, int, NDArray[np.float32], NDArray[np.float32]] | None = None
-    k_block = min(_BLOCK_FRAMES, T, max(1, _BLOCK_BYTES // (13 * P)))
-    block = _ColumnBlock(target, target_sat, k_block, sink, P)
-    if sink is not None:
-        sink.start(res, T)
+    if codes:
+        crop_bytes = hc * wc * 3 * src.dtype.itemsize
+        block: _ColumnBlock | _CodeBlock = _CodeBlock(
+            sink, min(T, max(1, _BLOCK_BYTES // crop_bytes)), (hc, wc, 3), src.dtype
+        )
+        sink.start_codes(res, T, rectifier)
+    else:
+        k_block = min(_BLOCK_FRAMES, T, max(1, _BLOCK_BYTES // (13 * P)))
+        block = _ColumnBlock(target, target_sat, k_block, sink, P)
+        if sink is not None:
+            sink.start(res, T)
     seen = 0
 
     from rich.progress import Progress
@@ -541,6 +676,8 @@ def sample_capture(
         cv2.setNumThreads(n_cv)
     if seen != len(needed) or off is None:  # pragma: no cover - sources raise first
         raise InputError(f"only {seen} of {len(needed)} frames could be read", file=src.path)
+    if codes:  # the light-off frame's samples, from its crop
+        off = (off[0], off[1], rectifier(off[2])[0], off[3])
 
     frame_indices = np.array([f for f, _ in cols], dtype=np.int64)
     pass_ids = np.array([k for _, k in cols], dtype=np.int32)

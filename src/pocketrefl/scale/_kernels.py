@@ -63,3 +63,24 @@ def scatter_blocks(vals, flags, lengths, cols, dest, target, sat):
                     target[q, d, 1] = vals[rv + 3 * jj + 1]
                     target[q, d, 2] = vals[rv + 3 * jj + 2]
                     sat[q, d] = flags[rf + jj] != 0
+
+
+@pjit
+def transpose_frames(by_frame, sat_t, target, sat):
+    """``target[p, t] = by_frame[t, p]``, ``sat[p, t] = sat_t[t, p]``: frame-major samples of a
+    tile to texel-major, 64 texels at a time (``prange`` over the texel runs).
+
+    ``by_frame`` (T, n, 3) float32, ``sat_t`` (T, n) bool; ``target`` (n, T, 3), ``sat`` (n, T).
+    """
+    T = by_frame.shape[0]
+    n = by_frame.shape[1]
+    run = 64
+    for r in prange((n + run - 1) // run):
+        p0 = r * run
+        p1 = min(n, p0 + run)
+        for t in range(T):
+            for p in range(p0, p1):
+                target[p, t, 0] = by_frame[t, p, 0]
+                target[p, t, 1] = by_frame[t, p, 1]
+                target[p, t, 2] = by_frame[t, p, 2]
+                sat[p, t] = sat_t[t, p]

@@ -238,7 +238,7 @@ def _sample(cap: Any, chart: Any, work: Path, resolution: Any, tile_size: int, p
     from ..capture.sample import sample_capture
 
     folder = work / "samples"
-    store = TileStore(folder, tile_size)
+    store = TileStore(folder, tile_size, codes=True)
     if store.complete:
         with open(folder / "meta.pkl", "rb") as fh:
             return pickle.load(fh), store, False

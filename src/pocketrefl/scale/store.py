@@ -25,10 +25,14 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+import pickle
 import queue
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -40,6 +44,11 @@ from .tiles import Tile, tile_layout
 
 __all__ = ["TileStore", "WRITE_AHEAD", "warm_files"]
 
+#: Threads that resample a tile's frames from the stored codes (:meth:`TileStore.load`).
+RESAMPLE_THREADS = min(4, os.cpu_count() or 1)
+_CODES = "codes.bin"
+_RECTIFIER = "rectifier.pkl"
+
 #: Blocks queued for the writer thread before :meth:`TileStore.write` waits (each is one
 #: block of the sampling pass, at most 64 MiB: ``capture.sample._BLOCK_BYTES``).
 WRITE_AHEAD = 2
@@ -48,9 +57,15 @@ WRITE_AHEAD = 2
 class TileStore:
     """Tile-major store of a capture's target samples in ``folder`` (see the module doc)."""
 
-    def __init__(self, folder: str | os.PathLike[str], tile_size: int) -> None:
+    def __init__(
+        self, folder: str | os.PathLike[str], tile_size: int, *, codes: bool = False
+    ) -> None:
         self.folder = Path(folder)
         self.tile_size = int(tile_size)
+        #: The sampling pass hands this store the codes of the target's image window
+        #: (``SampleSink.wants_codes``): see the module doc.
+        self.wants_codes = bool(codes)
+        self._rectifier: Any = None
         self.resolution: tuple[int, int] | None = None
         self.tiles: list[Tile] = []
         self._pixels: list[NDArray[np.int64]] = []
@@ -62,6 +77,8 @@ class TileStore:
         if self.complete:
             with np.load(self.folder / "index.npz") as z:
                 self._layout(tuple(int(v) for v in z["resolution"]))
+            if (self.folder / _RECTIFIER).is_file():  # a store of codes
+                self.wants_codes = True
 
     def _layout(self, resolution: tuple[int, int]) -> None:
         self.resolution = (int(resolution[0]), int(resolution[1]))
@@ -91,6 +108,22 @@ class TileStore:
         self._queue = queue.Queue(maxsize=WRITE_AHEAD)
         self._writer = threading.Thread(target=self._drain, name="tile-store-writer", daemon=True)
         self._writer.start()
+
+    def start_codes(self, resolution: tuple[int, int], n_columns: int, rectifier: Any) -> None:
+        """:meth:`start` for a pass that hands over codes (``rectifier``: their samples)."""
+        self.start(resolution, n_columns)
+        self._rectifier = rectifier
+        with atomic_path(self.folder / _RECTIFIER) as tmp:
+            tmp.write_bytes(pickle.dumps(rectifier))
+
+    def write_codes(self, crops: NDArray[Any], cols: NDArray[np.int64]) -> None:
+        """Append a block of columns' crops (``(n, h, w, 3)`` codes) to the codes file (queued
+        for the writer thread as :meth:`write` is)."""
+        if self._queue is None:
+            raise RuntimeError("TileStore.write_codes before start")
+        self._raise()
+        self._queue.put((np.ascontiguousarray(crops), None))
+        self._blocks.append(np.asarray(cols, dtype=np.int64).copy())
 
     def write(
         self, rect: NDArray[np.float32], sat: NDArray[np.bool_], cols: NDArray[np.int64]
@@ -123,6 +156,10 @@ class TileStore:
                 self._error = e
 
     def _append(self, rect, sat, scratch) -> None:
+        if sat is None:  # a block of codes: one file, frame after frame
+            with open(self.folder / _CODES, "ab") as fh:
+                fh.write(memoryview(rect).cast("B"))
+            return
         n = rect.shape[0]
         for k, pix in enumerate(self._pixels):
             if (pix.size, n) not in scratch:  # reused: no fresh pages to fault in per block
@@ -177,7 +214,9 @@ class TileStore:
     # ------------------------------------------------------------------ reading
 
     def files(self, k: int) -> list[Path]:
-        """The files tile ``k``'s :meth:`load` reads."""
+        """The files tile ``k``'s :meth:`load` reads (a store of codes: none of its own)."""
+        if self.wants_codes:
+            return []
         return [self._file(k, "f32"), self._file(k, "sat")]
 
     def prefetch(self, k: int) -> threading.Thread:
@@ -195,8 +234,6 @@ class TileStore:
         n_keep = int(np.count_nonzero(keep))
         dest = np.full(keep.size, -1, dtype=np.int64)
         dest[keep] = np.arange(n_keep, dtype=np.int64)
-        vals = np.fromfile(self._file(k, "f32"), dtype=np.float32)
-        flags = np.fromfile(self._file(k, "sat"), dtype=np.uint8)
         if cols.size != keep.size or not np.array_equal(np.sort(cols), np.arange(keep.size)):
             raise InputError(
                 "the sample store's index does not list every column once",
@@ -204,6 +241,11 @@ class TileStore:
                 field="cols",
                 hint="Delete the work folder (.<output>.work) and run again",
             )
+        if self.wants_codes:
+            target, sat = self._resample(k, cols, dest, n_keep)
+            return target, sat, off[self._pixels[k]]
+        vals = np.fromfile(self._file(k, "f32"), dtype=np.float32)
+        flags = np.fromfile(self._file(k, "sat"), dtype=np.uint8)
         want = n * int(lengths.sum())
         for f, got, per in (
             (self._file(k, "f32"), vals.size, 3),
@@ -220,6 +262,49 @@ class TileStore:
         sat = np.empty((n, n_keep), dtype=np.bool_)
         _kernels.scatter_blocks(vals, flags, lengths, cols, dest, target, sat)
         return target, sat, off[self._pixels[k]]
+
+    def _resample(self, k, cols, dest, n_keep):
+        """Tile ``k``'s samples from the stored codes (the pass's own :class:`Rectifier`)."""
+        if self._rectifier is None:
+            self._rectifier = pickle.loads((self.folder / _RECTIFIER).read_bytes())
+        rect = self._rectifier
+        t = self.tiles[k]
+        win = rect.window(t.r0, t.wr1, t.c0, t.wc1)
+        h, w = rect.crop_shape
+        path = self.folder / _CODES
+        dtype = np.dtype(np.uint8 if rect.lut.shape[0] == 256 else np.uint16)
+        size = path.stat().st_size if path.is_file() else 0
+        if size != cols.size * h * w * 3 * dtype.itemsize:
+            raise InputError(
+                f"the codes file of the sample store is incomplete ({size} bytes, "
+                f"{cols.size * h * w * 3 * dtype.itemsize} expected)",
+                file=path,
+                hint="Delete the work folder (.<output>.work) and run again",
+            )
+        codes = np.memmap(path, dtype=dtype, mode="r", shape=(cols.size, h, w, 3))
+        ya, yb, xa, xb = win.box
+        n = self._pixels[k].size
+        by_frame = np.empty((n_keep, n, 3), dtype=np.float32)
+        sat_t = np.empty((n_keep, n), dtype=np.bool_)
+        todo = [(pos, int(dest[col])) for pos, col in enumerate(cols.tolist()) if dest[col] >= 0]
+        n_cv = cv2.getNumThreads()
+        cv2.setNumThreads(1)  # the threads below are the parallelism
+
+        def share(part: list[tuple[int, int]]) -> None:
+            bufs = win.buffers(dtype)
+            for pos, o in part:
+                by_frame[o], sat_t[o] = win(codes[pos, ya:yb, xa:xb], bufs)
+
+        try:
+            n_th = max(1, min(RESAMPLE_THREADS, len(todo)))
+            with ThreadPoolExecutor(n_th) as pool:  # cv2 and the kernel drop the GIL
+                list(pool.map(share, [todo[i::n_th] for i in range(n_th)]))
+        finally:
+            cv2.setNumThreads(n_cv)
+        target = np.empty((n, n_keep, 3), dtype=np.float32)
+        sat = np.empty((n, n_keep), dtype=np.bool_)
+        _kernels.transpose_frames(by_frame, sat_t, target, sat)
+        return target, sat
 
     def tile_samples(self, meta: Samples, k: int) -> Samples:
         """The :class:`Samples` of tile ``k``'s window (``meta``: the store pass's chart side)."""
