@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._shared.numba import njit
+from .._shared.numba import njit, pjit, prange
 
 
 @njit
@@ -38,16 +38,24 @@ def texel_clipped(crop, ty0, ty1, tx0, tx1, sat, out):
         out[p] = m[ty0[p], tx0[p]] or m[ty0[p], tx1[p]] or m[ty1[p], tx0[p]] or m[ty1[p], tx1[p]]
 
 
-@njit
-def texel_clipped_box(crop, ya, yb, xa, xb, ty0, ty1, tx0, tx1, sat, out):
-    """:func:`texel_clipped` where every tap lies in ``crop[ya:yb, xa:xb]`` (a window of the
-    map's texels): the mask is formed over that box only, the flags are the same."""
-    m = np.zeros((yb, xb), dtype=np.bool_)
-    for y in range(ya, yb):
-        for x in range(xa, xb):
-            m[y, x] = crop[y, x, 0] >= sat or crop[y, x, 1] >= sat or crop[y, x, 2] >= sat
-    for p in range(out.shape[0]):
-        out[p] = m[ty0[p], tx0[p]] or m[ty0[p], tx1[p]] or m[ty1[p], tx0[p]] or m[ty1[p], tx1[p]]
+@pjit
+def texels_clipped_frames(box, pos, ty0, ty1, tx0, tx1, sat, out):
+    """:func:`texel_clipped` of many frames of one window of the map (``prange`` over frames).
+
+    ``box`` (F, h, w, 3) integer codes: the crop's pixels holding every tap of the window's
+    texels, frame after frame; ``pos`` (T,) int64 the frame of each output row; ``ty0 … tx1``
+    (n,) int64 the texels' taps relative to the box; ``out`` (T, n) bool.
+    """
+    h, w = box.shape[1], box.shape[2]
+    for t in prange(pos.shape[0]):
+        b = box[pos[t]]
+        m = np.empty((h, w), dtype=np.bool_)
+        for y in range(h):
+            for x in range(w):
+                m[y, x] = b[y, x, 0] >= sat or b[y, x, 1] >= sat or b[y, x, 2] >= sat
+        o = out[t]
+        for p in range(o.shape[0]):
+            o[p] = m[ty0[p], tx0[p]] or m[ty0[p], tx1[p]] or m[ty1[p], tx0[p]] or m[ty1[p], tx1[p]]
 
 
 @njit

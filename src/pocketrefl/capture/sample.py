@@ -254,9 +254,10 @@ class WindowRectifier:
     """:class:`Rectifier` of a window of the map, from the crop's pixels that window reads.
 
     ``box`` = (ya, yb, xa, xb): the crop rows and columns holding every tap of the window's
-    texels. :meth:`__call__` takes those pixels of the crop (``(yb - ya, xb - xa, 3)``) and
-    places them in a crop-sized buffer, so the maps, the taps and the border handling are the
-    whole map's: the results are the whole map's at those texels, bit for bit.
+    texels. :meth:`samples` linearizes those pixels of a frame into their place in a crop-sized
+    buffer and rectifies it with the window's part of the maps, so the maps, the taps and the
+    border handling are the whole map's; :meth:`clipped` tests the same taps. The results are
+    the whole map's at those texels, bit for bit.
     """
 
     def __init__(self, rect: Rectifier, r0: int, r1: int, c0: int, c1: int) -> None:
@@ -271,28 +272,26 @@ class WindowRectifier:
         xa, xb = int(self.tx0.min()), int(self.tx1.max()) + 1
         self.box = (ya, yb, xa, xb)
 
-    def buffers(self, dtype: Any) -> tuple[NDArray[Any], NDArray[np.float32]]:
-        """Crop-sized code and linear buffers for :meth:`__call__` (one pair per thread)."""
-        shape = (*self.rect.crop_shape, 3)
-        return np.zeros(shape, dtype=dtype), np.zeros(shape, dtype=np.float32)
+    def buffer(self) -> NDArray[np.float32]:
+        """A crop-sized linear buffer for :meth:`samples` (one per thread)."""
+        return np.zeros((*self.rect.crop_shape, 3), dtype=np.float32)
 
-    def __call__(
-        self, pixels: NDArray[Any], bufs: tuple[NDArray[Any], NDArray[np.float32]]
-    ) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
-        """The window's ``(n, 3)`` samples and ``(n,)`` flags from ``pixels`` (the box's codes).
+    def samples(self, pixels: NDArray[Any], lin: NDArray[np.float32]) -> NDArray[np.float32]:
+        """The window's ``(n, 3)`` samples from ``pixels``, the box's codes of one frame.
 
-        Only the box is linearized and masked: the other pixels of the buffers are never a
-        tap of the window's texels."""
+        Only the box of ``lin`` is written: its other pixels are never a tap of the window."""
         ya, yb, xa, xb = self.box
-        codes, lin = bufs
-        codes[ya:yb, xa:xb] = pixels
-        lin[ya:yb, xa:xb] = self.rect._linear(codes[ya:yb, xa:xb])
+        lin[ya:yb, xa:xb] = self.rect._linear(pixels)
         rect = cv2.remap(lin, self.mx, self.my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        rsat = np.empty(self.ty0.shape[0], dtype=np.bool_)
-        _kernels.texel_clipped_box(
-            codes, ya, yb, xa, xb, self.ty0, self.ty1, self.tx0, self.tx1, self.rect.sat, rsat
+        return rect.reshape(-1, 3)
+
+    def clipped(self, box: NDArray[Any], pos: NDArray[np.int64], out: NDArray[np.bool_]) -> None:
+        """The window's clipping flags of many frames: ``out[t]`` from the box codes
+        ``box[pos[t]]`` (``box`` (F, yb - ya, xb - xa, 3), ``out`` (T, n))."""
+        ya, _, xa, _ = self.box
+        _kernels.texels_clipped_frames(
+            box, pos, self.ty0 - ya, self.ty1 - ya, self.tx0 - xa, self.tx1 - xa, self.rect.sat, out
         )
-        return rect.reshape(-1, 3), rsat
 
 
 class _TileSampler:

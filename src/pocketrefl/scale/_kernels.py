@@ -66,21 +66,21 @@ def scatter_blocks(vals, flags, lengths, cols, dest, target, sat):
 
 
 @pjit
-def transpose_frames(by_frame, sat_t, target, sat):
-    """``target[p, t] = by_frame[t, p]``, ``sat[p, t] = sat_t[t, p]``: frame-major samples of a
-    tile to texel-major, 64 texels at a time (``prange`` over the texel runs).
+def transpose_frames(by_frame, t0, target):
+    """``target[p, t0 + t] = by_frame[t, p]``: a chunk of frame-major samples of a tile into its
+    texel-major array, 64 texels at a time (``prange`` over the texel runs).
 
-    ``by_frame`` (T, n, 3) float32, ``sat_t`` (T, n) bool; ``target`` (n, T, 3), ``sat`` (n, T).
+    ``by_frame`` (F, n, 3) float32 (the chunk's F frames), ``target`` (n, T, 3) float32.
     """
-    T = by_frame.shape[0]
+    F = by_frame.shape[0]
     n = by_frame.shape[1]
     run = 64
     for r in prange((n + run - 1) // run):
         p0 = r * run
         p1 = min(n, p0 + run)
-        for t in range(T):
-            for p in range(p0, p1):
-                target[p, t, 0] = by_frame[t, p, 0]
-                target[p, t, 1] = by_frame[t, p, 1]
-                target[p, t, 2] = by_frame[t, p, 2]
-                sat[p, t] = sat_t[t, p]
+        for p in range(p0, p1):
+            dst = target[p]
+            for t in range(F):
+                dst[t0 + t, 0] = by_frame[t, p, 0]
+                dst[t0 + t, 1] = by_frame[t, p, 1]
+                dst[t0 + t, 2] = by_frame[t, p, 2]

@@ -46,6 +46,8 @@ __all__ = ["TileStore", "WRITE_AHEAD", "warm_files"]
 
 #: Threads that resample a tile's frames from the stored codes (:meth:`TileStore.load`).
 RESAMPLE_THREADS = min(4, os.cpu_count() or 1)
+#: Frames resampled into the reused frame-major buffer before it is moved into the tile's array.
+RESAMPLE_CHUNK = 64
 _CODES = "codes.bin"
 _RECTIFIER = "rectifier.pkl"
 
@@ -283,27 +285,39 @@ class TileStore:
             )
         codes = np.memmap(path, dtype=dtype, mode="r", shape=(cols.size, h, w, 3))
         ya, yb, xa, xb = win.box
+        box = np.ascontiguousarray(codes[:, ya:yb, xa:xb])  # one read of the pixels it needs
+        del codes
         n = self._pixels[k].size
-        by_frame = np.empty((n_keep, n, 3), dtype=np.float32)
+        pos = np.empty(n_keep, dtype=np.int64)  # the stored frame of each output column
+        for p_, col in enumerate(cols.tolist()):
+            if dest[col] >= 0:
+                pos[dest[col]] = p_
+        sat = np.empty((n, n_keep), dtype=np.bool_)
         sat_t = np.empty((n_keep, n), dtype=np.bool_)
-        todo = [(pos, int(dest[col])) for pos, col in enumerate(cols.tolist()) if dest[col] >= 0]
+        win.clipped(box, pos, sat_t)
+        sat[:] = sat_t.T
+        del sat_t
+        # The frames are resampled a chunk at a time into one reused frame-major buffer, then
+        # moved into the texel-major array: no second (n, T, 3) array to fault in.
+        target = np.empty((n, n_keep, 3), dtype=np.float32)
+        chunk = np.empty((min(RESAMPLE_CHUNK, n_keep), n, 3), dtype=np.float32)
+        n_th = max(1, min(RESAMPLE_THREADS, n_keep))
+        lins = [win.buffer() for _ in range(n_th)]
         n_cv = cv2.getNumThreads()
         cv2.setNumThreads(1)  # the threads below are the parallelism
-
-        def share(part: list[tuple[int, int]]) -> None:
-            bufs = win.buffers(dtype)
-            for pos, o in part:
-                by_frame[o], sat_t[o] = win(codes[pos, ya:yb, xa:xb], bufs)
-
         try:
-            n_th = max(1, min(RESAMPLE_THREADS, len(todo)))
-            with ThreadPoolExecutor(n_th) as pool:  # cv2 and the kernel drop the GIL
-                list(pool.map(share, [todo[i::n_th] for i in range(n_th)]))
+            with ThreadPoolExecutor(n_th) as pool:  # cv2 drops the GIL
+                for t0 in range(0, n_keep, chunk.shape[0]):
+                    t1 = min(n_keep, t0 + chunk.shape[0])
+
+                    def share(i: int, t0: int = t0, t1: int = t1) -> None:
+                        for o in range(t0 + i, t1, n_th):
+                            chunk[o - t0] = win.samples(box[pos[o]], lins[i])
+
+                    list(pool.map(share, range(n_th)))
+                    _kernels.transpose_frames(chunk[: t1 - t0], t0, target)
         finally:
             cv2.setNumThreads(n_cv)
-        target = np.empty((n, n_keep, 3), dtype=np.float32)
-        sat = np.empty((n, n_keep), dtype=np.bool_)
-        _kernels.transpose_frames(by_frame, sat_t, target, sat)
         return target, sat
 
     def tile_samples(self, meta: Samples, k: int) -> Samples:
