@@ -4,9 +4,9 @@
 (docs/scale.md):
 
 1. **Sample once**: one streaming pass over the frames (:func:`~pocketrefl.capture.sample.
-   sample_capture` with a :class:`~.store.TileStore` sink) writes every tile's window of
-   target samples to the work folder; only one block of frames is in memory.
-2. **Tiles**: each tile's window is read back and run through exactly the untiled chain
+   sample_capture` with a :class:`~.store.TileStore` sink of codes) writes the codes of the
+   target's image window to the work folder; only a few blocks of frames are in memory.
+2. **Tiles**: each tile's window is resampled from them and run through exactly the untiled chain
    (:func:`pocketrefl.pipeline.reconstruct_samples`: calibrate, align, reconstruct); the
    owned texels' results are written to ``tiles/NNNNN.npz`` as the tile finishes. The layout
    (:mod:`.tiles`) makes each texel's result that of the untiled run, bit for bit, whatever

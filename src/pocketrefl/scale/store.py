@@ -1,6 +1,15 @@
-"""The sampled target sequences on disk, tile-major: written once while the frames stream by.
+"""The sampled target sequences on disk: written once while the frames stream by.
 
-:class:`TileStore` is a :class:`~pocketrefl.capture.sample.SampleSink`: during the one pass of
+:class:`TileStore` is a :class:`~pocketrefl.capture.sample.SampleSink` of one of two kinds.
+
+**Codes** (``codes=True``, what :func:`~pocketrefl.scale.run.solve_tiled` uses): the pass hands
+it the codes of the target's image window of every frame column (``wants_codes``), appended to
+``codes.bin``, and its :class:`~pocketrefl.capture.sample.Rectifier` (``rectifier.pkl``). A
+tile's :meth:`TileStore.load` reads the pixels its window's taps need and resamples them with
+that rectifier, bit for bit the in-memory samples. A map finer than the image stores far less
+than its samples (1280 x 720 texels of a 400 x 298-pixel window: 0.32 GB against 10.8 GB).
+
+**Samples** (``codes=False``): during the one pass of
 :func:`~pocketrefl.capture.sample.sample_capture` over the frames it receives blocks of frame
 columns of the whole map and appends, for every tile of the layout (:mod:`.tiles`), the block's
 samples of that tile's window to the tile's own files:
