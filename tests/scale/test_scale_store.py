@@ -45,8 +45,8 @@ def test_store_tiles_equal_the_in_memory_samples(res, scale_capture, tmp_path, d
     )
     np.testing.assert_array_equal(meta.tiles, whole.tiles)
     np.testing.assert_array_equal(meta.frame_indices, whole.frame_indices)
-    again = TileStore(tmp_path / "samples", 16)  # reopened from its index
-    assert again.wants_codes is codes
+    again = TileStore(tmp_path / "samples", 16, codes=not codes)  # reopened from its index
+    assert again.wants_codes is codes  # as stored, whatever is asked for
     assert [t.window_shape for t in again.tiles] == [t.window_shape for t in store.tiles]
     for t in again.tiles:
         s = again.tile_samples(meta, t.index)

@@ -88,8 +88,8 @@ class TileStore:
         if self.complete:
             with np.load(self.folder / "index.npz") as z:
                 self._layout(tuple(int(v) for v in z["resolution"]))
-            if (self.folder / _RECTIFIER).is_file():  # a store of codes
-                self.wants_codes = True
+            # a finished store is read as what it holds, whatever was asked for
+            self.wants_codes = (self.folder / _RECTIFIER).is_file()
 
     def _layout(self, resolution: tuple[int, int]) -> None:
         self.resolution = (int(resolution[0]), int(resolution[1]))
