@@ -607,7 +607,7 @@ def sample_capture(
         crop = img[y0:y1, x0:x1]
         means, tclip = tstate(img)
         if codes:
-            return np.ascontiguousarray(crop), None, means, tclip
+            return crop.copy(), None, means, tclip  # its own memory: kept past the frame
         rect, rsat = rectifier(crop)
         return rect, rsat, means, tclip
 
