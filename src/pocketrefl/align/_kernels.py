@@ -26,8 +26,9 @@ only): scalar pair ~0.33 G cells/s; 8 / 32 / 64 / 128 lanes ~0.44 / 0.70 / 0.85 
 AVX2/AVX-512VL code for it). End to end (with back-trace and warp) 64 lanes measured 1.35-1.45x
 faster than 32, so groups of ~64 it is: a share of P pixels runs in ceil(P / LANES_MAX)
 groups of equal size (at most LANES_MAX = 80 lanes, rounded up to a multiple of LANE_ROUND), at
-(LANES_MAX + 1) * n * m bytes of scratch per thread (~66 MB at 900 x 900). float32 E was measured no faster (~0.7 G cells/s at 64 lanes) and would break
-bit-equality with the float64 reference, so everything runs in float64.
+(LANES_MAX + 1) * n * m bytes of scratch per thread (~66 MB at 900 x 900). float32 E was
+measured no faster (~0.7 G cells/s at 64 lanes) and would break bit-equality with the float64
+reference, so everything runs in float64.
 """
 
 from __future__ import annotations

@@ -169,7 +169,7 @@ def _nonfinite(
         )
 
 
-def _frame_groups(Bs: NDArray[np.bool_] | None, nb: NDArray[np.int64], T: int):
+def _frame_groups(Bs: NDArray[np.bool_] | None, nb: NDArray[np.int64]):
     """The frames where a reference saturates, grouped by which do; each candidate's groups.
 
     Returns CSR lists (gptr, gidx) of the groups' frames (increasing) and (fgptr, fgidx) of the
@@ -304,7 +304,7 @@ def solve_pixels(
     sptr = np.zeros(S + 1, dtype=np.int64)
     sptr[1:] = np.cumsum(smask.sum(axis=1, dtype=np.int64))
     sidx = np.ascontiguousarray(np.nonzero(smask)[1].astype(np.int64))
-    gptr, gidx, fgptr, fgidx = _frame_groups(Bs, nb, T)
+    gptr, gidx, fgptr, fgidx = _frame_groups(Bs, nb)
 
     u = np.empty((P, k + 1))
     best = np.empty(P, dtype=np.int64)
