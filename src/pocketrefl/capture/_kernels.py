@@ -46,16 +46,8 @@ def texels_clipped_frames(box, pos, ty0, ty1, tx0, tx1, sat, out):
     texels, frame after frame; ``pos`` (T,) int64 the frame of each output row; ``ty0 … tx1``
     (n,) int64 the texels' taps relative to the box; ``out`` (T, n) bool.
     """
-    h, w = box.shape[1], box.shape[2]
     for t in prange(pos.shape[0]):
-        b = box[pos[t]]
-        m = np.empty((h, w), dtype=np.bool_)
-        for y in range(h):
-            for x in range(w):
-                m[y, x] = b[y, x, 0] >= sat or b[y, x, 1] >= sat or b[y, x, 2] >= sat
-        o = out[t]
-        for p in range(o.shape[0]):
-            o[p] = m[ty0[p], tx0[p]] or m[ty0[p], tx1[p]] or m[ty1[p], tx0[p]] or m[ty1[p], tx1[p]]
+        texel_clipped(box[pos[t]], ty0, ty1, tx0, tx1, sat, out[t])
 
 
 @njit

@@ -229,7 +229,13 @@ class Rectifier:
     def crop_shape(self) -> tuple[int, int]:
         return (self.y1 - self.y0, self.x1 - self.x0)
 
-    def _linear(self, crop: NDArray[Any]) -> NDArray[np.float32]:
+    @property
+    def codes_dtype(self) -> np.dtype[Any]:
+        """The codes' type: uint8 for a 256-entry table, else uint16."""
+        return np.dtype(np.uint8 if self.lut.shape[0] == 256 else np.uint16)
+
+    def linear(self, crop: NDArray[Any]) -> NDArray[np.float32]:
+        """The crop's codes through the lookup table (float32)."""
         if self.lut.shape[0] == 256:  # 8-bit codes
             return cv2.LUT(crop, self.lut.reshape(1, 256, 3))
         lin = np.empty(crop.shape, dtype=np.float32)
@@ -239,7 +245,7 @@ class Rectifier:
 
     def __call__(self, crop: NDArray[Any]) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
         """``(P, 3)`` linear samples and ``(P,)`` clipping flags of every texel of the map."""
-        lin = self._linear(crop)
+        lin = self.linear(crop)
         rect = cv2.remap(lin, self.mx, self.my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         rsat = np.empty(self.ty0.shape[0], dtype=np.bool_)
         _kernels.texel_clipped(crop, self.ty0, self.ty1, self.tx0, self.tx1, self.sat, rsat)
@@ -281,7 +287,7 @@ class WindowRectifier:
 
         Only the box of ``lin`` is written: its other pixels are never a tap of the window."""
         ya, yb, xa, xb = self.box
-        lin[ya:yb, xa:xb] = self.rect._linear(pixels)
+        lin[ya:yb, xa:xb] = self.rect.linear(pixels)
         rect = cv2.remap(lin, self.mx, self.my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         return rect.reshape(-1, 3)
 
@@ -338,7 +344,35 @@ class _TileSampler:
         return means, nclip / self.counts > TILE_SATURATED_FRACTION
 
 
-class _ColumnBlock:
+class _FrameBlock:
+    """Per-frame arrays gathered into ``buffers`` (one row per frame), then emitted block-wise:
+    each frame is filed under the columns of the passes that use it."""
+
+    def __init__(self, buffers: list[NDArray[Any]]) -> None:
+        self.buffers = buffers
+        self.slots: list[int] = []
+        self.cols: list[int] = []
+        self.n = 0
+
+    def _put(self, values: tuple[NDArray[Any], ...], cols: list[int]) -> None:
+        if self.n == self.buffers[0].shape[0]:
+            self.flush()
+        for buf, v in zip(self.buffers, values, strict=True):
+            buf[self.n] = v
+        self.slots += [self.n] * len(cols)
+        self.cols += cols
+        self.n += 1
+
+    def _emit(self, slots: NDArray[np.int64], cols: NDArray[np.int64]) -> None:
+        raise NotImplementedError
+
+    def flush(self) -> None:
+        if self.slots:
+            self._emit(np.array(self.slots, dtype=np.int64), np.array(self.cols, dtype=np.int64))
+        self.slots, self.cols, self.n = [], [], 0
+
+
+class _ColumnBlock(_FrameBlock):
     """Frames' target samples gathered, then written column-block-wise into ``(P, T, ...)``
     (or handed to a :class:`SampleSink`)."""
 
@@ -352,60 +386,33 @@ class _ColumnBlock:
     ):
         self.target, self.target_sat, self.sink = target, target_sat, sink
         P = target.shape[0] if P is None else P
-        self.rects = np.empty((max(k, 1), P, 3), dtype=np.float32)
-        self.rsats = np.empty((max(k, 1), P), dtype=np.bool_)
-        self.slots: list[int] = []
-        self.cols: list[int] = []
-        self.n = 0
+        super().__init__(
+            [np.empty((max(k, 1), P, 3), dtype=np.float32), np.empty((max(k, 1), P), np.bool_)]
+        )
 
     def add(self, rect: NDArray[np.float32], rsat: NDArray[np.bool_], cols: list[int]) -> None:
-        if self.n == self.rects.shape[0]:
-            self.flush()
-        self.rects[self.n] = rect
-        self.rsats[self.n] = rsat
-        self.slots += [self.n] * len(cols)
-        self.cols += cols
-        self.n += 1
+        self._put((rect, rsat), cols)
 
-    def flush(self) -> None:
-        if self.slots and self.sink is not None:
-            slots = np.array(self.slots, dtype=np.int64)
-            self.sink.write(self.rects[slots], self.rsats[slots], np.array(self.cols, np.int64))
-        elif self.slots:
-            _kernels.scatter_columns(
-                self.target,
-                self.target_sat,
-                self.rects,
-                self.rsats,
-                np.array(self.slots, dtype=np.int64),
-                np.array(self.cols, dtype=np.int64),
-            )
-        self.slots, self.cols, self.n = [], [], 0
+    def _emit(self, slots: NDArray[np.int64], cols: NDArray[np.int64]) -> None:
+        rects, rsats = self.buffers
+        if self.sink is not None:
+            self.sink.write(rects[slots], rsats[slots], cols)
+        else:
+            _kernels.scatter_columns(self.target, self.target_sat, rects, rsats, slots, cols)
 
 
-class _CodeBlock:
+class _CodeBlock(_FrameBlock):
     """Frames' crops (their codes) gathered, then handed to a ``wants_codes`` sink."""
 
     def __init__(self, sink: Any, k: int, shape: tuple[int, int, int], dtype: Any) -> None:
         self.sink = sink
-        self.crops = np.empty((max(k, 1), *shape), dtype=dtype)
-        self.slots: list[int] = []
-        self.cols: list[int] = []
-        self.n = 0
+        super().__init__([np.empty((max(k, 1), *shape), dtype=dtype)])
 
     def add(self, crop: NDArray[Any], _: Any, cols: list[int]) -> None:
-        if self.n == self.crops.shape[0]:
-            self.flush()
-        self.crops[self.n] = crop
-        self.slots += [self.n] * len(cols)
-        self.cols += cols
-        self.n += 1
+        self._put((crop,), cols)
 
-    def flush(self) -> None:
-        if self.slots:
-            slots = np.array(self.slots, dtype=np.int64)
-            self.sink.write_codes(self.crops[slots], np.array(self.cols, np.int64))
-        self.slots, self.cols, self.n = [], [], 0
+    def _emit(self, slots: NDArray[np.int64], cols: NDArray[np.int64]) -> None:
+        self.sink.write_codes(self.buffers[0][slots], cols)
 
 
 class SampleSink(Protocol):

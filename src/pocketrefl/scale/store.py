@@ -283,7 +283,7 @@ class TileStore:
         win = rect.window(t.r0, t.wr1, t.c0, t.wc1)
         h, w = rect.crop_shape
         path = self.folder / _CODES
-        dtype = np.dtype(np.uint8 if rect.lut.shape[0] == 256 else np.uint16)
+        dtype = rect.codes_dtype
         size = path.stat().st_size if path.is_file() else 0
         if size != cols.size * h * w * 3 * dtype.itemsize:
             raise InputError(
@@ -297,10 +297,9 @@ class TileStore:
         box = np.ascontiguousarray(codes[:, ya:yb, xa:xb])  # one read of the pixels it needs
         del codes
         n = self._pixels[k].size
+        out_col = dest[cols]  # output column of each stored frame (-1: dropped)
         pos = np.empty(n_keep, dtype=np.int64)  # the stored frame of each output column
-        for p_, col in enumerate(cols.tolist()):
-            if dest[col] >= 0:
-                pos[dest[col]] = p_
+        pos[out_col[out_col >= 0]] = np.flatnonzero(out_col >= 0)
         sat = np.empty((n, n_keep), dtype=np.bool_)
         sat_t = np.empty((n_keep, n), dtype=np.bool_)
         win.clipped(box, pos, sat_t)
