@@ -230,10 +230,14 @@ class TileStore:
             return []
         return [self._file(k, "f32"), self._file(k, "sat")]
 
-    def prefetch(self, k: int) -> threading.Thread:
+    def prefetch(self, k: int) -> threading.Thread | None:
         """Read tile ``k``'s files in a background thread, so that its :meth:`load` finds them
-        in the page cache (started while the tile before it computes; see :func:`warm_files`)."""
-        th = threading.Thread(target=warm_files, args=(self.files(k),), daemon=True)
+        in the page cache (started while the tile before it computes; see :func:`warm_files`).
+        None for a store of codes: its tiles have no files of their own."""
+        files = self.files(k)
+        if not files:
+            return None
+        th = threading.Thread(target=warm_files, args=(files,), daemon=True)
         th.start()
         return th
 
