@@ -103,8 +103,8 @@ def reference_sample_capture(
     x1 = int(max(min(w_img, fx.max() + 2), x0 + 1))
     y1 = int(max(min(h_img, fy.max() + 2), y0 + 1))
     wc, hc = x1 - x0, y1 - y0
-    mx = (map_x - x0).astype(np.float32)
-    my = (map_y - y0).astype(np.float32)
+    ax = (map_x - fx).reshape(-1, 1)  # the texels' places between their taps
+    ay = (map_y - fy).reshape(-1, 1)
     tx0 = np.clip(fx.astype(np.int64) - x0, 0, wc - 1).ravel()
     tx1 = np.clip(fx.astype(np.int64) - x0 + 1, 0, wc - 1).ravel()
     ty0 = np.clip(fy.astype(np.int64) - y0, 0, hc - 1).ravel()
@@ -153,8 +153,9 @@ def reference_sample_capture(
             else:
                 for c in range(3):
                     lin[..., c] = lut_c[c][crop[..., c]]
-            rect = cv2.remap(lin, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            rect = rect.reshape(P, 3)
+            v00, v01, v10, v11 = (lin.reshape(-1, 3)[t].astype(np.float64) for t in taps)
+            top, bottom = v00 + ax * (v01 - v00), v10 + ax * (v11 - v10)
+            rect = (top + ay * (bottom - top)).astype(np.float32)  # bilinear, edge-clamped
             top = np.maximum(np.maximum(crop[..., 0], crop[..., 1]), crop[..., 2])
             clipped = (top >= sat).ravel()
             rsat = clipped[taps[0]] | clipped[taps[1]] | clipped[taps[2]] | clipped[taps[3]]
@@ -487,3 +488,27 @@ def test_sample_video_capture_equals_serial_reference(tmp_path):
     cap = load_capture(tmp_path)
     want = reference_sample_capture(cap, resolution=11, progress=False)
     _assert_samples_equal(sample_capture(cap, resolution=11, progress=False), want)
+
+
+@pytest.mark.parametrize("bits", [8, 16])
+def test_rectifier_agrees_with_cv2_remap(bits):
+    """The rectifier's bilinear blend against OpenCV's (``cv2.remap``, INTER_LINEAR, replicated
+    borders) on the linearized image: the same up to float32 rounding, maps running past the
+    image's edges included."""
+    from pocketrefl.capture.sample import Rectifier
+
+    rng = np.random.default_rng(bits)
+    top = 2**bits - 1
+    img = rng.integers(0, top + 1, size=(23, 31, 3)).astype(np.uint8 if bits == 8 else np.uint16)
+    lut = np.sort(rng.random((top + 1, 3)), axis=0).astype(np.float32)
+    yy, xx = np.mgrid[0:17, 0:19].astype(np.float64)
+    map_x = -1.7 + xx * (33.5 / 18) + 0.3 * np.sin(yy)  # from beyond the left to the right edge
+    map_y = -0.9 + yy * (24.2 / 16) + 0.2 * np.cos(xx)
+    rect = Rectifier.from_maps(map_x, map_y, img.shape[:2], lut, top)
+    got, _ = rect(img[rect.y0 : rect.y1, rect.x0 : rect.x1])
+    lin = np.stack([lut[img[..., c], c] for c in range(3)], axis=-1)
+    want = cv2.remap(
+        lin, map_x.astype(np.float32), map_y.astype(np.float32), cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )  # fmt: skip
+    np.testing.assert_allclose(got.reshape(want.shape), want, rtol=1e-4, atol=1e-5)

@@ -1,5 +1,6 @@
-"""Numba kernels of the sampling pass: texel clipping flags, chart-tile robust means, and the
-transposed write of a block of frames into the pixel-major sample arrays.
+"""Numba kernels of the sampling pass: the bilinear rectification of the target, texel
+clipping flags, chart-tile robust means, and the transposed write of a block of frames into the
+pixel-major sample arrays.
 
 Contiguous arrays (or plain strided views) and scalars only; no validation here. The kernels
 release the GIL (``nogil``), so the frame workers of :func:`~pocketrefl.capture.sample.
@@ -16,6 +17,60 @@ from __future__ import annotations
 import numpy as np
 
 from .._shared.numba import njit, pjit, prange
+
+
+@njit(inline="always")
+def _bilinear(img, lut, y0, y1, x0, x1, ax, ay, c):
+    """Channel ``c`` of ``img`` (codes) at a texel: its 4 taps through ``lut``, blended.
+
+    ``v00 + ax (v01 - v00)`` along x on both tap rows, then the same along y, in float64,
+    rounded once to float32. Every rectification of the project (a frame, many frames of a
+    window) evaluates this one expression, so they agree bit for bit.
+    """
+    v00 = np.float64(lut[img[y0, x0, c], c])
+    v01 = np.float64(lut[img[y0, x1, c], c])
+    v10 = np.float64(lut[img[y1, x0, c], c])
+    v11 = np.float64(lut[img[y1, x1, c], c])
+    top = v00 + ax * (v01 - v00)
+    bottom = v10 + ax * (v11 - v10)
+    return np.float32(top + ay * (bottom - top))
+
+
+@njit
+def rectify_frame(img, lut, ty0, ty1, tx0, tx1, ax, ay, out):
+    """``out[p]``: the linear RGB of texel ``p``, bilinear in ``img`` (one frame).
+
+    ``img`` (h, w, 3) integer codes; ``lut`` (n_codes, 3) float32 their linear values;
+    ``ty0 … tx1`` (P,) int64 the texels' taps in ``img`` (edge-clamped: replicated borders);
+    ``ax``, ``ay`` (P,) float64 their fractional positions between the taps; ``out`` (P, 3)
+    float32. Serial (the sampling pass runs it in its frame workers).
+    """
+    for p in range(out.shape[0]):
+        for c in range(3):
+            out[p, c] = _bilinear(img, lut, ty0[p], ty1[p], tx0[p], tx1[p], ax[p], ay[p], c)
+
+
+@pjit
+def rectify_frames(box, pos, lut, ty0, ty1, tx0, tx1, ax, ay, out):
+    """``out[p, t]``: :func:`rectify_frame` of texel ``p`` in frame ``box[pos[t]]``.
+
+    ``box`` (F, h, w, 3) integer codes of the pixels every tap lies in, frame after frame;
+    ``pos`` (T,) int64; the taps as in :func:`rectify_frame`, relative to the box; ``out``
+    (n, T, 3) float32, texel-major. ``prange`` over runs of 64 texels, frames inside: the box
+    rows a run reads stay in cache while its rows of ``out`` are written in order.
+    """
+    n = ty0.shape[0]
+    T = pos.shape[0]
+    run = 64
+    for r in prange((n + run - 1) // run):
+        p1 = min(n, r * run + run)
+        for t in range(T):
+            img = box[pos[t]]
+            for p in range(r * run, p1):
+                for c in range(3):
+                    out[p, t, c] = _bilinear(
+                        img, lut, ty0[p], ty1[p], tx0[p], tx1[p], ax[p], ay[p], c
+                    )
 
 
 @njit

@@ -2,7 +2,7 @@
 
 :func:`sample_capture` reads every frame once and keeps, per frame ``t`` of the light passes:
 
-* the target on its rectified texel grid (``cv2.remap``, bilinear, on the *linearized* frame),
+* the target on its rectified texel grid (bilinear in the *linearized* frame: :class:`Rectifier`),
   pixel-major ``(R_y * R_x, T, 3)`` float32 relative linear values (1 = the top code value);
 * every chart tile's **robust mean**: per channel, the mean of the central 50 % of its pixels'
   linear values (the interquartile mean: sort, drop the lowest and highest quarter), over the
@@ -13,7 +13,7 @@
   its pixels have a channel at or above it.
 
 Frames are decoded and processed a few at a time in a small pool of threads
-(:meth:`~pocketrefl.capture.frames.FrameSource.map`: cv2 and the numba kernels of
+(:meth:`~pocketrefl.capture.frames.FrameSource.map`: the decoders and the numba kernels of
 :mod:`._kernels` release the GIL; cv2's own thread pool is set to 1 thread meanwhile), and
 written into the pixel-major arrays in blocks of frames; the results do not depend on the
 thread count.
@@ -204,26 +204,61 @@ _BLOCK_BYTES = 64 * 2**20
 class Rectifier:
     """The target's samples of one frame from the codes of its image window (the crop).
 
-    ``crop`` = ``frame[y0:y1, x0:x1]`` (every bilinear tap of the map's texels): linearized
-    through ``lut`` (``cv2.LUT`` for 8-bit codes, per-channel tables otherwise), resampled at
-    the texels by ``cv2.remap`` (bilinear, maps ``mx``, ``my`` relative to the crop), and each
-    texel flagged where a channel of one of its 4 taps is at or above ``sat``. A
-    :class:`SampleSink` with ``wants_codes`` stores the crops and resamples a window of the map
-    later with :meth:`window`, bit for bit what :meth:`__call__` gives those texels.
+    ``crop`` = ``frame[y0:y1, x0:x1]`` (every bilinear tap of the map's texels): each texel is
+    the bilinear blend of its 4 taps ``(ty0 | ty1, tx0 | tx1)`` in the crop (edge-clamped:
+    replicated borders) at the fractions ``ax``, ``ay``, through the linearizing table ``lut``
+    (:func:`~pocketrefl.capture._kernels.rectify_frame`), and flagged where a channel of one of
+    its taps is at or above ``sat``. A :class:`SampleSink` with ``wants_codes`` stores the crops
+    and resamples a window of the map later with :meth:`window`, bit for bit what
+    :meth:`__call__` gives those texels.
     """
 
     x0: int
     y0: int
     x1: int
     y1: int
-    mx: NDArray[np.float32]
-    my: NDArray[np.float32]
+    #: (Ry, Rx) float64: the texels' positions between their taps, in [0, 1).
+    ax: NDArray[np.float64]
+    ay: NDArray[np.float64]
     tx0: NDArray[np.int64]
     tx1: NDArray[np.int64]
     ty0: NDArray[np.int64]
     ty1: NDArray[np.int64]
     lut: NDArray[np.float32]
     sat: int
+
+    @classmethod
+    def from_maps(
+        cls,
+        map_x: NDArray[np.float64],
+        map_y: NDArray[np.float64],
+        image_shape: tuple[int, int],
+        lut: NDArray[np.float32],
+        sat: int,
+    ) -> Rectifier:
+        """The rectifier of the rectification maps (image pixel coordinates of every texel)."""
+        fx, fy = np.floor(map_x), np.floor(map_y)
+        x0, y0, x1, y1 = _target_window(fx, fy, *image_shape)
+        wc, hc = x1 - x0, y1 - y0
+        ix, iy = fx.astype(np.int64) - x0, fy.astype(np.int64) - y0
+
+        def taps(i: NDArray[np.int64], top: int) -> NDArray[np.int64]:
+            return np.ascontiguousarray(np.clip(i, 0, top - 1).ravel())
+
+        return cls(
+            x0,
+            y0,
+            x1,
+            y1,
+            np.ascontiguousarray(map_x - fx, dtype=np.float64),
+            np.ascontiguousarray(map_y - fy, dtype=np.float64),
+            taps(ix, wc),
+            taps(ix + 1, wc),
+            taps(iy, hc),
+            taps(iy + 1, hc),
+            np.ascontiguousarray(lut, dtype=np.float32),
+            int(sat),
+        )
 
     @property
     def crop_shape(self) -> tuple[int, int]:
@@ -234,22 +269,16 @@ class Rectifier:
         """The codes' type: uint8 for a 256-entry table, else uint16."""
         return np.dtype(np.uint8 if self.lut.shape[0] == 256 else np.uint16)
 
-    def linear(self, crop: NDArray[Any]) -> NDArray[np.float32]:
-        """The crop's codes through the lookup table (float32)."""
-        if self.lut.shape[0] == 256:  # 8-bit codes
-            return cv2.LUT(crop, self.lut.reshape(1, 256, 3))
-        lin = np.empty(crop.shape, dtype=np.float32)
-        for c in range(3):
-            lin[..., c] = self.lut[:, c][crop[..., c]]
-        return lin
-
     def __call__(self, crop: NDArray[Any]) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
         """``(P, 3)`` linear samples and ``(P,)`` clipping flags of every texel of the map."""
-        lin = self.linear(crop)
-        rect = cv2.remap(lin, self.mx, self.my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        rect = np.empty((self.ty0.shape[0], 3), dtype=np.float32)
+        _kernels.rectify_frame(
+            crop, self.lut, self.ty0, self.ty1, self.tx0, self.tx1, self.ax.ravel(),
+            self.ay.ravel(), rect,
+        )  # fmt: skip
         rsat = np.empty(self.ty0.shape[0], dtype=np.bool_)
         _kernels.texel_clipped(crop, self.ty0, self.ty1, self.tx0, self.tx1, self.sat, rsat)
-        return rect.reshape(-1, 3), rsat
+        return rect, rsat
 
     def window(self, r0: int, r1: int, c0: int, c1: int) -> WindowRectifier:
         """The same for the texels ``[r0:r1, c0:c1]`` of the map only (row-major)."""
@@ -260,43 +289,36 @@ class WindowRectifier:
     """:class:`Rectifier` of a window of the map, from the crop's pixels that window reads.
 
     ``box`` = (ya, yb, xa, xb): the crop rows and columns holding every tap of the window's
-    texels. :meth:`samples` linearizes those pixels of a frame into their place in a crop-sized
-    buffer and rectifies it with the window's part of the maps, so the maps, the taps and the
-    border handling are the whole map's; :meth:`clipped` tests the same taps. The results are
-    the whole map's at those texels, bit for bit.
+    texels. :meth:`resample` and :meth:`clipped` take those pixels of many frames and evaluate
+    the window's taps (relative to the box) with the same kernel expressions as the whole
+    map's: the results are the whole map's at those texels, bit for bit.
     """
 
     def __init__(self, rect: Rectifier, r0: int, r1: int, c0: int, c1: int) -> None:
         self.rect = rect
-        self.mx = np.ascontiguousarray(rect.mx[r0:r1, c0:c1])
-        self.my = np.ascontiguousarray(rect.my[r0:r1, c0:c1])
-        rx = rect.mx.shape[1]
+        rx = rect.ax.shape[1]
         pix = (np.arange(r0, r1)[:, None] * rx + np.arange(c0, c1)[None, :]).ravel()
-        self.ty0, self.ty1 = rect.ty0[pix], rect.ty1[pix]
-        self.tx0, self.tx1 = rect.tx0[pix], rect.tx1[pix]
-        ya, yb = int(self.ty0.min()), int(self.ty1.max()) + 1
-        xa, xb = int(self.tx0.min()), int(self.tx1.max()) + 1
+        self.ax = np.ascontiguousarray(rect.ax[r0:r1, c0:c1].ravel())
+        self.ay = np.ascontiguousarray(rect.ay[r0:r1, c0:c1].ravel())
+        ya, yb = int(rect.ty0[pix].min()), int(rect.ty1[pix].max()) + 1
+        xa, xb = int(rect.tx0[pix].min()), int(rect.tx1[pix].max()) + 1
         self.box = (ya, yb, xa, xb)
+        self.ty0, self.ty1 = rect.ty0[pix] - ya, rect.ty1[pix] - ya
+        self.tx0, self.tx1 = rect.tx0[pix] - xa, rect.tx1[pix] - xa
 
-    def buffer(self) -> NDArray[np.float32]:
-        """A crop-sized linear buffer for :meth:`samples` (one per thread)."""
-        return np.zeros((*self.rect.crop_shape, 3), dtype=np.float32)
-
-    def samples(self, pixels: NDArray[Any], lin: NDArray[np.float32]) -> NDArray[np.float32]:
-        """The window's ``(n, 3)`` samples from ``pixels``, the box's codes of one frame.
-
-        Only the box of ``lin`` is written: its other pixels are never a tap of the window."""
-        ya, yb, xa, xb = self.box
-        lin[ya:yb, xa:xb] = self.rect.linear(pixels)
-        rect = cv2.remap(lin, self.mx, self.my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        return rect.reshape(-1, 3)
+    def resample(self, box: NDArray[Any], pos: NDArray[np.int64], out: NDArray[np.float32]) -> None:
+        """The window's samples of many frames: ``out[:, t]`` (``(n, T, 3)``, texel-major) from
+        the box codes ``box[pos[t]]`` (``box`` ``(F, yb - ya, xb - xa, 3)``)."""
+        r = self.rect
+        _kernels.rectify_frames(
+            box, pos, r.lut, self.ty0, self.ty1, self.tx0, self.tx1, self.ax, self.ay, out
+        )
 
     def clipped(self, box: NDArray[Any], pos: NDArray[np.int64], out: NDArray[np.bool_]) -> None:
         """The window's clipping flags of many frames: ``out[t]`` from the box codes
-        ``box[pos[t]]`` (``box`` (F, yb - ya, xb - xa, 3), ``out`` (T, n))."""
-        ya, _, xa, _ = self.box
+        ``box[pos[t]]`` (``box`` as for :meth:`resample`, ``out`` (T, n))."""
         _kernels.texels_clipped_frames(
-            box, pos, self.ty0 - ya, self.ty1 - ya, self.tx0 - xa, self.tx1 - xa, self.rect.sat, out
+            box, pos, self.ty0, self.ty1, self.tx0, self.tx1, self.rect.sat, out
         )
 
 
@@ -583,25 +605,11 @@ def sample_capture(
     tiles = list(chart.tiles)
     n_t = len(tiles)
 
-    # Region of interest of the target: every bilinear tap, so only it is linearized; the tile
-    # pixels are gathered from the frame directly.
-    fx, fy = np.floor(map_x), np.floor(map_y)
-    x0, y0, x1, y1 = _target_window(fx, fy, h_img, w_img)
-    wc, hc = x1 - x0, y1 - y0
-    rectifier = Rectifier(
-        x0,
-        y0,
-        x1,
-        y1,
-        (map_x - x0).astype(np.float32),
-        (map_y - y0).astype(np.float32),
-        np.ascontiguousarray(np.clip(fx.astype(np.int64) - x0, 0, wc - 1).ravel()),
-        np.ascontiguousarray(np.clip(fx.astype(np.int64) - x0 + 1, 0, wc - 1).ravel()),
-        np.ascontiguousarray(np.clip(fy.astype(np.int64) - y0, 0, hc - 1).ravel()),
-        np.ascontiguousarray(np.clip(fy.astype(np.int64) - y0 + 1, 0, hc - 1).ravel()),
-        np.ascontiguousarray(lut, dtype=np.float32),
-        int(sat),
-    )
+    # Region of interest of the target (every bilinear tap): the crop each frame hands over;
+    # the tile pixels are gathered from the frame directly.
+    rectifier = Rectifier.from_maps(map_x, map_y, (h_img, w_img), lut, sat)
+    x0, y0, x1, y1 = rectifier.x0, rectifier.y0, rectifier.x1, rectifier.y1
+    hc, wc = rectifier.crop_shape
     counts = np.array([r.size for r, _ in tile_rc], dtype=np.int64)
     # the frame rows anything reads: the frames below them need not be decoded (PNG folders)
     rows = _rows_read(y1, tile_rc)
@@ -610,7 +618,7 @@ def sample_capture(
     codes = bool(getattr(sink, "wants_codes", False))
 
     def work(idx: int, img: NDArray[Any]) -> _FrameSamples:
-        """Everything of one frame (runs in a worker thread: cv2 and the kernels drop the GIL)."""
+        """Everything of one frame (runs in a worker thread: the kernels drop the GIL)."""
         crop = img[y0:y1, x0:x1]
         means, tclip = tstate(img)
         if codes:

@@ -63,24 +63,3 @@ def scatter_blocks(vals, flags, lengths, cols, dest, target, sat):
                     target[q, d, 1] = vals[rv + 3 * jj + 1]
                     target[q, d, 2] = vals[rv + 3 * jj + 2]
                     sat[q, d] = flags[rf + jj] != 0
-
-
-@pjit
-def transpose_frames(by_frame, t0, target):
-    """``target[p, t0 + t] = by_frame[t, p]``: a chunk of frame-major samples of a tile into its
-    texel-major array, 64 texels at a time (``prange`` over the texel runs).
-
-    ``by_frame`` (F, n, 3) float32 (the chunk's F frames), ``target`` (n, T, 3) float32.
-    """
-    F = by_frame.shape[0]
-    n = by_frame.shape[1]
-    run = 64
-    for r in prange((n + run - 1) // run):
-        p0 = r * run
-        p1 = min(n, p0 + run)
-        for p in range(p0, p1):
-            dst = target[p]
-            for t in range(F):
-                dst[t0 + t, 0] = by_frame[t, p, 0]
-                dst[t0 + t, 1] = by_frame[t, p, 1]
-                dst[t0 + t, 2] = by_frame[t, p, 2]

@@ -59,6 +59,9 @@ _CHART = ("neighbourhoods", "a", "B", "B_sat")
 #: workqueue threading layer aborts): tile tasks of one process (an in-process Dask cluster,
 #: several worker threads) take turns; separate processes do not share it.
 _TASK_LOCK = threading.Lock()
+#: Version of the sample store's contents (2: codes resampled by the project's own bilinear
+#: kernel, ``capture._kernels.rectify_frames``; 1 had cv2.remap). Part of the manifest.
+SAMPLES_SCHEME = 2
 #: The chart side of the tiles run in this process (``reconstruct_samples(chart_cache=)``):
 #: the same for every tile of a map; a few maps' worth kept.
 _CHART_CACHE: dict[Any, Any] = {}
@@ -93,6 +96,8 @@ def _manifest(capture_json: Path, resolution: Any, tile_size: int, params: TileP
         "tile_size": int(tile_size),
         "params": asdict(params),
         "version": __version__,
+        # how the stored samples are made: a work folder of another scheme starts afresh
+        "samples": SAMPLES_SCHEME,
     }
 
 

@@ -37,11 +37,9 @@ import os
 import pickle
 import queue
 import threading
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -53,10 +51,6 @@ from .tiles import Tile, tile_layout
 
 __all__ = ["TileStore", "WRITE_AHEAD", "warm_files"]
 
-#: Threads that resample a tile's frames from the stored codes (:meth:`TileStore.load`).
-RESAMPLE_THREADS = min(4, os.cpu_count() or 1)
-#: Frames resampled into the reused frame-major buffer before it is moved into the tile's array.
-RESAMPLE_CHUNK = 64
 _CODES = "codes.bin"
 _RECTIFIER = "rectifier.pkl"
 
@@ -309,27 +303,8 @@ class TileStore:
         win.clipped(box, pos, sat_t)
         sat[:] = sat_t.T
         del sat_t
-        # The frames are resampled a chunk at a time into one reused frame-major buffer, then
-        # moved into the texel-major array: no second (n, T, 3) array to fault in.
         target = np.empty((n, n_keep, 3), dtype=np.float32)
-        chunk = np.empty((min(RESAMPLE_CHUNK, n_keep), n, 3), dtype=np.float32)
-        n_th = max(1, min(RESAMPLE_THREADS, n_keep))
-        lins = [win.buffer() for _ in range(n_th)]
-        n_cv = cv2.getNumThreads()
-        cv2.setNumThreads(1)  # the threads below are the parallelism
-        try:
-            with ThreadPoolExecutor(n_th) as pool:  # cv2 drops the GIL
-                for t0 in range(0, n_keep, chunk.shape[0]):
-                    t1 = min(n_keep, t0 + chunk.shape[0])
-
-                    def share(i: int, t0: int = t0, t1: int = t1) -> None:
-                        for o in range(t0 + i, t1, n_th):
-                            chunk[o - t0] = win.samples(box[pos[o]], lins[i])
-
-                    list(pool.map(share, range(n_th)))
-                    _kernels.transpose_frames(chunk[: t1 - t0], t0, target)
-        finally:
-            cv2.setNumThreads(n_cv)
+        win.resample(box, pos, target)  # texel-major, straight from the codes
         return target, sat
 
     def tile_samples(self, meta: Samples, k: int) -> Samples:
