@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._shared.errors import InputError
-from ._shared.memory import plain_pages
+from ._shared.memory import plain_pages, reuse_freed_memory
 from ._shared.progress import Timings, console, progress_bar
 from .align.dtw import AlignResult, align_batch
 from .align.grid import align_grid
@@ -296,6 +296,7 @@ def reconstruct_samples(
 
 
 @plain_pages()
+@reuse_freed_memory()
 def reconstruct(
     capture: str | os.PathLike[str],
     out: str | os.PathLike[str] | None = None,

@@ -250,3 +250,35 @@ def test_plain_pages_restores_numpy_setting():
         assert switch(True) is True  # back on after the outer one
     finally:
         switch(before)
+
+
+def _faults_of_a_fresh_array(nbytes: int) -> int:
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    a = np.empty(nbytes, dtype=np.uint8)
+    a[::4096] = 1  # touch every page
+    del a
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+
+def test_reuse_freed_memory_keeps_pages_for_the_next_array():
+    """Inside, a freed 64 MiB array's pages serve the next one (no new page faults), also after
+    a nested user has left; after the last one leaves, glibc maps such an array on its own
+    again and every fresh one faults its 16,384 pages in. (Under ``plain_pages``, as in
+    ``reconstruct``: with numpy's huge-page advice the faults are 2 MiB pages.)"""
+    from pocketrefl._shared.memory import _glibc, plain_pages, reuse_freed_memory
+
+    if _glibc() is None:
+        pytest.skip("not glibc")
+    size = 64 * 2**20
+    pages = size // 4096
+    with plain_pages():
+        assert _faults_of_a_fresh_array(size) > pages // 2  # the default: mapped on its own
+        with reuse_freed_memory():
+            with reuse_freed_memory():  # nested
+                _faults_of_a_fresh_array(size)  # the heap grows once
+            again = [_faults_of_a_fresh_array(size) for _ in range(3)]
+        after = _faults_of_a_fresh_array(size)
+    assert max(again) < pages // 10, again
+    assert after > pages // 2, after

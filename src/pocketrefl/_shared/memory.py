@@ -1,12 +1,20 @@
-"""Memory paging: numpy's huge-page advice, which makes first writes slow on some machines."""
+"""Memory paging: how fresh arrays get their pages, which costs a run time on some machines.
+
+* :func:`plain_pages`: numpy's huge-page advice off (first writes slow where the kernel
+  compacts memory for huge pages synchronously);
+* :func:`reuse_freed_memory`: glibc's malloc keeps freed memory for the next arrays instead of
+  unmapping it (every fresh large array otherwise faults its pages in again, zero-filled).
+"""
 
 from __future__ import annotations
 
+import ctypes
 import importlib
+import sys
 import threading
 from contextlib import contextmanager
 
-__all__ = ["plain_pages"]
+__all__ = ["plain_pages", "reuse_freed_memory"]
 
 _PAGES_LOCK = threading.Lock()
 _PAGES_USERS = 0
@@ -53,3 +61,62 @@ def plain_pages():
             _PAGES_USERS -= 1
             if _PAGES_USERS == 0:
                 switch(_PAGES_SAVED)
+
+
+# glibc's mallopt parameters (malloc.h).
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_MAX = -4
+#: glibc's defaults, restored when the last user leaves.
+_MMAP_MAX_DEFAULT = 65536
+_TRIM_THRESHOLD_DEFAULT = 128 * 1024
+_REUSE_LOCK = threading.Lock()
+_REUSE_USERS = 0
+
+
+def _glibc() -> ctypes.CDLL | None:
+    """The C library if it is glibc (``mallopt`` and ``malloc_trim``), else None."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(None)
+        libc.gnu_get_libc_version  # noqa: B018 - raises AttributeError on musl
+        libc.mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+        libc.malloc_trim.argtypes = [ctypes.c_size_t]
+    except (OSError, AttributeError):  # pragma: no cover - not glibc
+        return None
+    return libc
+
+
+@contextmanager
+def reuse_freed_memory():
+    """Within it, memory freed by the process stays with glibc's malloc for the next arrays.
+
+    glibc maps every allocation of more than its mmap threshold (at most 32 MiB) on its own
+    and unmaps it when freed, so each large temporary of a tile (samples, calibrated and
+    aligned sequences) faults its pages in again, zero-filled by the kernel: ~70,000 page
+    faults and ~0.3 s of system time per 129 x 129 x 900 tile on the 2-core development VM.
+    Here no allocation is mapped on its own (``M_MMAP_MAX`` = 0) and the heap's free top is
+    not returned (``M_TRIM_THRESHOLD`` = 2 GiB): the next tile's arrays reuse the pages. When
+    the last (nested or concurrent) user leaves, glibc's defaults come back and
+    ``malloc_trim(0)`` returns the free memory to the system. Values are unaffected; no-op
+    where the C library is not glibc.
+    """
+    global _REUSE_USERS
+    libc = _glibc()
+    if libc is None:  # pragma: no cover
+        yield
+        return
+    with _REUSE_LOCK:
+        if _REUSE_USERS == 0:
+            libc.mallopt(_M_MMAP_MAX, 0)
+            libc.mallopt(_M_TRIM_THRESHOLD, 2**31 - 1)
+        _REUSE_USERS += 1
+    try:
+        yield
+    finally:
+        with _REUSE_LOCK:
+            _REUSE_USERS -= 1
+            if _REUSE_USERS == 0:
+                libc.mallopt(_M_MMAP_MAX, _MMAP_MAX_DEFAULT)
+                libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD_DEFAULT)
+                libc.malloc_trim(0)
