@@ -9,16 +9,44 @@
 from __future__ import annotations
 
 import ctypes
+import functools
 import importlib
 import sys
 import threading
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from typing import Any
 
 __all__ = ["plain_pages", "reuse_freed_memory"]
 
-_PAGES_LOCK = threading.Lock()
-_PAGES_USERS = 0
-_PAGES_SAVED = True
+
+class _ProcessSetting:
+    """A process-wide setting made by its first user and undone by its last one (nested and
+    concurrent uses are counted under a lock)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._users = 0
+        self._saved: Any = None
+
+    @contextmanager
+    def held(self, make: Callable[[], Any], undo: Callable[[Any], Any]) -> Iterator[None]:
+        """``make()`` if no one holds it yet; ``undo(what make returned)`` when the last leaves."""
+        with self._lock:
+            if self._users == 0:
+                self._saved = make()
+            self._users += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._users -= 1
+                if self._users == 0:
+                    undo(self._saved)
+
+
+_PAGES = _ProcessSetting()
+_REUSE = _ProcessSetting()
 
 
 def _numpy_hugepage_switch():
@@ -45,22 +73,12 @@ def plain_pages():
     Nested and concurrent uses are counted: the previous setting comes back when the last one
     leaves. No-op if numpy lacks the switch.
     """
-    global _PAGES_USERS, _PAGES_SAVED
     switch = _numpy_hugepage_switch()
     if switch is None:  # pragma: no cover
         yield
         return
-    with _PAGES_LOCK:
-        if _PAGES_USERS == 0:
-            _PAGES_SAVED = bool(switch(False))
-        _PAGES_USERS += 1
-    try:
+    with _PAGES.held(lambda: bool(switch(False)), switch):
         yield
-    finally:
-        with _PAGES_LOCK:
-            _PAGES_USERS -= 1
-            if _PAGES_USERS == 0:
-                switch(_PAGES_SAVED)
 
 
 # glibc's mallopt parameters (malloc.h).
@@ -69,10 +87,9 @@ _M_MMAP_MAX = -4
 #: glibc's defaults, restored when the last user leaves.
 _MMAP_MAX_DEFAULT = 65536
 _TRIM_THRESHOLD_DEFAULT = 128 * 1024
-_REUSE_LOCK = threading.Lock()
-_REUSE_USERS = 0
 
 
+@functools.cache
 def _glibc() -> ctypes.CDLL | None:
     """The C library if it is glibc (``mallopt`` and ``malloc_trim``), else None."""
     if not sys.platform.startswith("linux"):
@@ -101,22 +118,19 @@ def reuse_freed_memory():
     ``malloc_trim(0)`` returns the free memory to the system. Values are unaffected; no-op
     where the C library is not glibc.
     """
-    global _REUSE_USERS
     libc = _glibc()
     if libc is None:  # pragma: no cover
         yield
         return
-    with _REUSE_LOCK:
-        if _REUSE_USERS == 0:
-            libc.mallopt(_M_MMAP_MAX, 0)
-            libc.mallopt(_M_TRIM_THRESHOLD, 2**31 - 1)
-        _REUSE_USERS += 1
-    try:
+
+    def keep() -> None:
+        libc.mallopt(_M_MMAP_MAX, 0)
+        libc.mallopt(_M_TRIM_THRESHOLD, 2**31 - 1)
+
+    def give_back(_: None) -> None:
+        libc.mallopt(_M_MMAP_MAX, _MMAP_MAX_DEFAULT)
+        libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD_DEFAULT)
+        libc.malloc_trim(0)
+
+    with _REUSE.held(keep, give_back):
         yield
-    finally:
-        with _REUSE_LOCK:
-            _REUSE_USERS -= 1
-            if _REUSE_USERS == 0:
-                libc.mallopt(_M_MMAP_MAX, _MMAP_MAX_DEFAULT)
-                libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD_DEFAULT)
-                libc.malloc_trim(0)
