@@ -307,7 +307,7 @@ def warp_to_reference(
     out = np.empty((int(n), x.shape[1]))
     out_flags = np.empty(int(n), np.bool_)
     pos = np.empty(int(n))
-    acc = np.empty(x.shape[1])
+    acc = np.empty((out.shape[0], x.shape[1] + 2))
     _kernels.warp_apply(pi, pj, pi.shape[0], x, f, out, out_flags, pos, acc)
     return (out[:, 0] if squeeze else out), out_flags, pos
 
