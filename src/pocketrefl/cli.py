@@ -34,13 +34,30 @@ def main() -> None:
     "--quick", is_flag=True, help="A small capture (for smoke tests): 640x360, 450 frames."
 )
 @click.option("--resolution", type=int, default=None, help="Rectified map size (default 128).")
+@click.option(
+    "--references",
+    type=click.Choice(["local", "chart"]),
+    default="local",
+    show_default=True,
+    help="'local': the chart's references rendered at every texel with the camera and light "
+    "estimated from the capture; 'chart': the paper's DTW-aligned tile responses.",
+)
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @_friendly
-def demo(out: Path, seed: int, quick: bool, resolution: int | None, no_progress: bool) -> None:
+def demo(
+    out: Path, seed: int, quick: bool, resolution: int | None, references: str, no_progress: bool
+) -> None:
     """Simulate a capture of materials not on the chart, reconstruct it, report the error."""
     from .demo import run_demo
 
-    run_demo(out, seed=seed, quick=quick, resolution=resolution, progress=not no_progress)
+    run_demo(
+        out,
+        seed=seed,
+        quick=quick,
+        resolution=resolution,
+        references=references,
+        progress=not no_progress,
+    )
 
 
 @main.command()
@@ -124,10 +141,22 @@ def simulate(out, width, height, frames, seed, target, materials, chart, video, 
     help="DTW search: 'full' searches every texel (the paper); 'grid' searches a band about "
     "the neighbouring texels' warps, in full where that band binds.",
 )
+@click.option(
+    "--references",
+    type=click.Choice(["chart", "local"]),
+    default="chart",
+    show_default=True,
+    help="'chart': the chart tiles' DTW-aligned responses (the paper); 'local': the chart's "
+    "references rendered at every texel with the camera and light path estimated from the "
+    "capture (more accurate under a local light and view; falls back to 'chart' where the "
+    "estimate is unreliable).",
+)
 @scale_options
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @_friendly
-def reconstruct(capture, out, resolution, k, no_align, no_repair, search, no_progress, **scale):
+def reconstruct(
+    capture, out, resolution, k, no_align, no_repair, search, references, no_progress, **scale
+):
     """Reconstruct an SVBRDF from a capture folder (capture.json, formats.md) or a video
     (the chart and the target found from their markers; docs/capture.md)."""
     from .pipeline import reconstruct as run
@@ -140,6 +169,7 @@ def reconstruct(capture, out, resolution, k, no_align, no_repair, search, no_pro
         align=not no_align,
         repair=not no_repair,
         search=search,
+        references=references,
         progress=not no_progress,
         **scale_kwargs(**scale),
     )

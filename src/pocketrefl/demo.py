@@ -53,8 +53,13 @@ def run_demo(
     resolution: int | None = None,
     progress: bool = True,
     capture_size: tuple[int, int, int] | None = None,
+    references: str = "local",
 ) -> dict:
     """Run the whole demo and return its summary (also written to ``out/summary.json``).
+
+    ``references``: ``"local"`` (default; the chart's references rendered at every texel with
+    the camera and light path estimated from the capture) or ``"chart"`` (the paper's
+    DTW-aligned tile responses); see :func:`pocketrefl.pipeline.reconstruct_samples`.
 
     ``capture_size`` = (width, height, frames) overrides the capture's size (default
     1280 × 720 × 900, or 640 × 360 × 450 with ``quick``); the tests use a tiny one.
@@ -88,9 +93,12 @@ def run_demo(
             materials=mats,
             progress=progress,
         )
-    console.print(f"[bold]2/3 reconstruct[/] at {res}x{res} texels")
+    console.print(f"[bold]2/3 reconstruct[/] at {res}x{res} texels, {references} references")
     t0 = time.perf_counter()
-    result = reconstruct(cap, out / "svbrdf", resolution=res, progress=progress)
+    result = reconstruct(
+        cap, out / "svbrdf", resolution=res, references=references, progress=progress
+    )
+    ran = result.diagnostics.get("references", "chart")
     timings.stages["reconstruct"] = time.perf_counter() - t0
     timings.items["reconstruct"] = (res * res, "px")
     console.print(result.timings.table("reconstruction: time per stage"))
@@ -164,11 +172,13 @@ def run_demo(
         "capture": {"width": w, "height": h, "frames": frames, "seed": seed},
         "resolution": res,
         "reference": result.reference,
+        "references": ran,
         "timings": {"demo": timings.as_dict(), "reconstruct": result.timings.as_dict()},
     }
     write_json_atomic(out / "summary.json", summary)
     console.print(timings.table("demo: time per stage"))
     console.print(f"maps in {out / 'svbrdf'}, picture {out / 'side_by_side.png'}")
+    console.print(f"references: {ran}" + (" (fallback)" if ran != references else ""))
     for label, part in (
         ("over the observed directions", summary["observed"]),
         ("over θ_i, θ_o ≤ 80°", summary["theta80"]),

@@ -8,6 +8,7 @@ maps (``svbrdf``).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import shutil
@@ -118,6 +119,16 @@ def normalized_responses(
 #: Ways of searching the target texels' warps (see :func:`reconstruct_samples`).
 SEARCH_METHODS = ("grid", "full")
 
+#: Where the references of a texel come from (see :func:`reconstruct_samples`): the chart
+#: tiles' measured responses, DTW-aligned (the paper), or the chart's references rendered at
+#: the texel with the camera and light path estimated from the capture
+#: (:mod:`pocketrefl.reconstruct.locality`).
+REFERENCE_METHODS = ("chart", "local")
+
+#: Texels per block of the locality-aware solve (bounds its per-texel responses in memory:
+#: ~170 kB a texel at 900 frames and 23 references).
+LOCAL_BLOCK = 512
+
 #: Pixels per chunk of the alignment and reconstruction stages (one progress step each).
 CHUNK = 4096
 
@@ -178,6 +189,101 @@ def _chart_side(chart, cal, ref, align, band, k, n_candidates, seed):
     return tiles_al, a, B, B_sat, nb
 
 
+def _json_ready(x: Any) -> Any:
+    """``x`` with numpy scalars and arrays as plain Python values (for the metadata)."""
+    if isinstance(x, dict):
+        return {str(k): _json_ready(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_json_ready(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+def locality_key(samples) -> tuple[Any, ...]:
+    """What the locality estimate of ``samples`` depends on (the chart side), as a key."""
+    h = hashlib.sha256()
+    for x in (samples.tiles, samples.tiles_saturated, samples.light_off.tiles):
+        h.update(np.ascontiguousarray(x).tobytes())
+    return ("locality", h.hexdigest(), tuple(samples.tile_names))
+
+
+def locality_setup(samples, chart: Chart, progress: bool):
+    """The :class:`~pocketrefl.reconstruct.locality.LocalReferences` of ``samples`` and a
+    report, or ``(None, report)`` where the estimate is unreliable (the paper's path then runs).
+    """
+    from .geometry import estimate_camera, estimate_light_path
+    from .reconstruct.locality import (
+        GAIN_RANGE,
+        LocalReferences,
+        measured_tile_responses,
+        reference_gains,
+    )
+
+    info: dict[str, Any] = {}
+
+    def fallback(reason: str):
+        info["fallback"] = reason
+        console.print(
+            f"[bold]warning[/]: {reason}; the chart's own (DTW-aligned) references are used"
+        )
+        return None, info
+
+    try:
+        camera = estimate_camera(samples, chart)
+        light = estimate_light_path(samples, chart, camera, progress=progress)
+    except InputError as e:
+        return fallback(f"the camera and light could not be estimated ({e})")
+    info["camera"] = camera.to_dict()
+    info["light"] = light.to_dict()
+    if not light.converged:
+        return fallback(f"the light path fit is unreliable ({light.reason})")
+    B, B_sat = measured_tile_responses(samples, chart, light.exposure_ratio)
+    gains = reference_gains(light.tile_specular, B, B_sat)
+    names = [t.name for t in chart.specular]
+    info["gains"] = {n: round(float(g), 5) for n, g in zip(names, gains, strict=True)}
+    off = ~np.isfinite(gains) | (gains < GAIN_RANGE[0]) | (gains > GAIN_RANGE[1])
+    if off.any():
+        bad = ", ".join(f"{n} {g:.3g}" for n, g, o in zip(names, gains, off, strict=True) if o)
+        return fallback(
+            f"the model of some tiles is off from their readings by more than the gains "
+            f"{GAIN_RANGE[0]}..{GAIN_RANGE[1]} allow ({bad})"
+        )
+    # a tile of a tiled run is a window of the whole map (pocketrefl.scale)
+    window = tuple(samples.extra.get("window", (0, 0)))
+    full = tuple(samples.extra.get("map_resolution", samples.resolution))
+    refs = LocalReferences(camera, light, gains, full, chart)
+    return (refs, window), info
+
+
+def _solve_local(local, cal: Calibrated, samples, nb, bar) -> SolveResult:
+    """:func:`solve_pixels_local` over blocks of rows, each against its texels' own a and B."""
+    from .reconstruct.solve import solve_pixels_local
+
+    refs, (wr0, wc0) = local
+    ry, rx = samples.resolution
+    task = bar.add_task("reconstruct", total=ry * rx)
+    rows_per_block = max(1, LOCAL_BLOCK // rx)
+    parts = []
+    for r0 in range(0, ry, rows_per_block):
+        r1 = min(ry, r0 + rows_per_block)
+        a, B = refs.rows(wr0 + r0, wr0 + r1, wc0, wc0 + rx)
+        sl = slice(r0 * rx, r1 * rx)
+        parts.append(
+            solve_pixels_local(a, B, cal.target[sl], R_sat=~cal.target_valid[sl], neighbourhoods=nb)
+        )
+        del a, B
+        bar.update(task, advance=(r1 - r0) * rx)
+    return SolveResult(
+        **{
+            f.name: np.concatenate([getattr(p, f.name) for p in parts])
+            for f in dataclasses.fields(SolveResult)
+        }
+    )
+
+
 def reconstruct_samples(
     samples,
     chart: Chart,
@@ -189,6 +295,7 @@ def reconstruct_samples(
     seed: int = 0,
     band: int | None = None,
     search: str = "grid",
+    references: str = "chart",
     timings: Timings | None = None,
     progress: bool = True,
     overwrite_samples: bool = False,
@@ -207,6 +314,16 @@ def reconstruct_samples(
     ``(P, T, 3)`` array, but ``samples.target`` no longer holds the linear samples afterwards.
     :func:`reconstruct` does it (it keeps no samples); the results are the same either way.
 
+    ``references`` picks the texels' references (:data:`REFERENCE_METHODS`): ``"chart"`` is
+    the paper's (the chart tiles' measured b_j, aligned to the canonical reference, every texel
+    aligned to it by DTW); ``"local"`` estimates the camera and the light's path from the
+    capture (:mod:`pocketrefl.geometry`, stage ``geometry``), subtracts the ambient with the
+    fitted per-frame exposure, and solves every texel against the references rendered at its
+    own position (:mod:`pocketrefl.reconstruct.locality`), unaligned. Where the estimate is
+    unreliable (the fit did not converge, or a tile's measured gain lies outside
+    :data:`~pocketrefl.reconstruct.locality.GAIN_RANGE`) it falls back to ``"chart"`` with a
+    warning; ``diag["references"]`` says which ran and ``diag["locality"]`` why.
+
     ``chart_cache``: a dict that keeps the chart side (the aligned tiles, a, B, the candidate
     neighbourhoods) between calls on samples of the same capture, e.g. the tiles of one map
     (:mod:`pocketrefl.scale`); it is keyed by the calibrated tile sequences and the options, so
@@ -216,16 +333,44 @@ def reconstruct_samples(
         raise InputError(
             f"unknown alignment search {search!r}", hint=f"Valid: {', '.join(SEARCH_METHODS)}"
         )
+    if references not in REFERENCE_METHODS:
+        raise InputError(
+            f"unknown references {references!r}", hint=f"Valid: {', '.join(REFERENCE_METHODS)}"
+        )
     timings = timings or Timings()
     P = samples.target.shape[0]
+    local, locality = None, {}
+    if references == "local":
+        with timings.stage("geometry"):
+            if chart_cache is None:
+                local, locality = locality_setup(samples, chart, progress)
+            else:  # the same estimate for every tile of a map
+                key = locality_key(samples)
+                if key not in chart_cache:
+                    chart_cache[key] = locality_setup(samples, chart, progress)
+                local, locality = chart_cache[key]
+                if local is not None:  # this tile's window of the map
+                    local = (local[0], tuple(samples.extra.get("window", (0, 0))))
+    off_scale = None if local is None else local[0].light.exposure_ratio
     with timings.stage("calibrate", P):
         d_lamb = np.asarray(chart.lambertian.brdf.diffuse, np.float32)
         if repair:  # r̄ · d_L straight from the fused kernel (bit for bit the product after)
             cal = calibrate(
-                samples, chart, keep_partial=False, scale=d_lamb, overwrite=overwrite_samples
+                samples,
+                chart,
+                keep_partial=False,
+                scale=d_lamb,
+                overwrite=overwrite_samples,
+                off_scale=off_scale,
             )
         else:  # the matching signals come from the unscaled r̄
-            cal = calibrate(samples, chart, keep_partial=False, overwrite=overwrite_samples)
+            cal = calibrate(
+                samples,
+                chart,
+                keep_partial=False,
+                overwrite=overwrite_samples,
+                off_scale=off_scale,
+            )
             z_t = np.zeros(cal.target_valid.shape, bool)
             cal.target_match = matching_signal(cal.target, z_t, cal.frame_valid)
             cal.tiles_match = matching_signal(
@@ -251,7 +396,9 @@ def reconstruct_samples(
                 )
                 if key is not None:
                     chart_cache[key] = (tiles_al, a, B, B_sat, nb)
-            if align:
+            if local is not None:  # the references are rendered in the capture's own frames
+                target_al = _identity_alignment(cal.target, ~cal.target_valid)
+            elif align:
                 ref_signal = cal.tiles_match[ref]
                 if search == "grid":
                     task = bar.add_task("align", total=P)
@@ -278,9 +425,14 @@ def reconstruct_samples(
             else:
                 target_al = _identity_alignment(cal.target, ~cal.target_valid)
         with timings.stage("reconstruct", P):
-            B0 = np.where(B_sat, 0.0, B)
-            sol = _solve_chunked(a, B0, target_al.warped, B_sat, target_al.flags, nb, bar)
+            if local is None:
+                B0 = np.where(B_sat, 0.0, B)
+                sol = _solve_chunked(a, B0, target_al.warped, B_sat, target_al.flags, nb, bar)
+            else:
+                sol = _solve_local(local, cal, samples, nb, bar)
     diag = {
+        "references": "chart" if local is None else "local",
+        "locality": locality,
         "reference": cal.tile_names[ref],
         "neighbourhoods": nb,
         "n_neighbourhoods": int(len(nb)),
@@ -309,6 +461,7 @@ def reconstruct(
     seed: int = 0,
     band: int | None = None,
     search: str = "grid",
+    references: str = "chart",
     progress: bool = True,
     extra_files=None,
     tile_size: int | None = None,
@@ -342,6 +495,12 @@ def reconstruct(
     search
         ``"grid"`` (default; banded about the neighbours' warps, full search where the band
         binds) or ``"full"`` (every texel searched in full, as the paper).
+    references
+        ``"chart"`` (default; the paper: the chart tiles' DTW-aligned responses) or
+        ``"local"`` (the chart's references rendered at every texel with the camera and light
+        path estimated from the capture; falls back to ``"chart"`` where the estimate is
+        unreliable): see :func:`reconstruct_samples`. The SVBRDF's ``method.references``
+        says which ran, and ``method.locality`` holds the estimate's report.
     tile_size, workers, scheduler, resume
         Tiled run (:mod:`pocketrefl.scale`, docs/scale.md; the maps are bit for bit those of
         the in-memory run): tiles of ``tile_size`` texels (a multiple of 8); default: tiles of
@@ -361,12 +520,19 @@ def reconstruct(
         (:mod:`pocketrefl.report.diagnostics`; a tiled run has no per-tile sequences), which
         ``pocketrefl report`` shows. Off by default (the output is then unchanged).
     """
+    if normals and references == "local":
+        raise InputError(
+            "the locality-aware references assume a flat target (every normal +Z)",
+            field="references",
+            value=references,
+            hint="Use references='chart' (the default) with normals=True",
+        )
     timings = Timings()
     with timings.stage("load"):
         cap = resolve_capture(capture, out, progress=progress)  # a video; corners from markers
         chart = load_chart(cap.chart_spec)
     tile = None if normals else choose_tile_size(cap, resolution, tile_size, workers, scheduler)
-    params = TileParams(k, n_candidates, align, repair, seed, band, search)
+    params = TileParams(k, n_candidates, align, repair, seed, band, search, references)
     work = None
     if tile is None:
         with timings.stage("sample"):
@@ -423,7 +589,9 @@ def reconstruct(
                 "n_candidates": n_candidates,
                 "align": align,
                 "repair": repair,
-                "search": search if align else None,
+                "search": search if align and diag.get("references") != "local" else None,
+                "references": diag.get("references", "chart"),
+                **({"locality": _json_ready(diag["locality"])} if diag.get("locality") else {}),
                 "reference": diag["reference"],
                 "n_neighbourhoods": diag["n_neighbourhoods"],
                 "frames": n_frames,

@@ -8,6 +8,7 @@ import numba
 import numpy as np
 import pytest
 
+from pocketrefl._shared.errors import InputError, ShapeError
 from pocketrefl.calibrate import calibrate, fill_invalid_frames, normalize_robust
 from pocketrefl.calibrate._kernels import _fit_gaussian
 from pocketrefl.calibrate.calibrate import LAMBERTIAN_FLOOR, repair_saturated
@@ -114,21 +115,21 @@ def old_repair_rows(x, sat, n_side, max_gain, out):
                 out[i, j] = f if f > v else v
 
 
-def ref_calibrate_target(samples, floor=LAMBERTIAN_FLOOR, n=10, n_side=15):
+def ref_calibrate_target(samples, floor=LAMBERTIAN_FLOOR, n=10, n_side=15, off_scale=None):
     """(partial, calibrated, valid, match) of the target as calibrate() computed them before."""
     with np.errstate(over="ignore", invalid="ignore"):
-        return _ref_calibrate_target(samples, floor, n, n_side)
+        return _ref_calibrate_target(samples, floor, n, n_side, off_scale)
 
 
-def _ref_calibrate_target(samples, floor, n, n_side):
+def _ref_calibrate_target(samples, floor, n, n_side, off_scale):
     lamb = samples.lambertian_index
-    tiles_partial = np.subtract(
-        samples.tiles, samples.light_off.tiles[:, None, :], dtype=np.float32, casting="unsafe"
-    )
+    k = np.ones(samples.tiles.shape[1:], np.float32) if off_scale is None else off_scale
+    k = k.astype(np.float32)
+    off_t = np.multiply(samples.light_off.tiles[:, None, :], k[None], dtype=np.float32)
+    tiles_partial = np.subtract(samples.tiles, off_t, dtype=np.float32, casting="unsafe")
     np.maximum(tiles_partial, 0.0, out=tiles_partial)
-    partial = np.subtract(
-        samples.target, samples.light_off.target[:, None, :], dtype=np.float32, casting="unsafe"
-    )
+    off = np.multiply(samples.light_off.target[:, None, :], k[None], dtype=np.float32)
+    partial = np.subtract(samples.target, off, dtype=np.float32, casting="unsafe")
     np.maximum(partial, 0.0, out=partial)
     lam = tiles_partial[lamb]
     ok = np.all(np.isfinite(lam) & (lam >= floor), axis=-1)
@@ -225,6 +226,35 @@ def test_fused_calibration_equals_old_definitions(P, T, dark, clipped):
     assert _same(cal.target_match, match)
 
 
+@pytest.mark.parametrize(("P", "T", "dark", "clipped"), CASES[2:5])
+def test_fused_calibration_with_off_scale(P, T, dark, clipped):
+    """A per-frame light-off scale k(t) (the exposure-aware subtraction) in the fused kernel is
+    the numpy chain with ``off * k`` subtracted; k = 1 is bit for bit the plain Eq. 5."""
+    rng = np.random.default_rng(P + T)
+    smp = _samples(rng, P, T, dark=dark, lam_clipped=clipped)
+    smp.light_off.target[:] = 0.3 * rng.random(smp.light_off.target.shape)
+    smp.light_off.tiles[:] = 0.1 * rng.random(smp.light_off.tiles.shape)
+    k = rng.uniform(0.3, 2.0, (T, 3)).astype(np.float32)
+    cal = calibrate(smp, off_scale=k)
+    partial, target, valid, match, fv = ref_calibrate_target(smp, off_scale=k)
+    assert _same(cal.frame_valid, fv) and _same(cal.target_partial, partial)
+    assert _same(cal.target, target) and _same(cal.target_valid, valid)
+    assert _same(cal.target_match, match)
+    plain = calibrate(smp)
+    assert not np.array_equal(plain.target, cal.target)  # the scale reached the kernel
+    ones = calibrate(smp, off_scale=np.ones((T, 3)))
+    assert _same(ones.target, plain.target) and _same(ones.tiles, plain.tiles)
+
+
+def test_off_scale_is_checked():
+    rng = np.random.default_rng(1)
+    smp = _samples(rng, 5, 8)
+    with pytest.raises(ShapeError, match="off_scale"):
+        calibrate(smp, off_scale=np.ones((7, 3)))
+    with pytest.raises(InputError, match="finite and positive"):
+        calibrate(smp, off_scale=np.full((8, 3), np.nan))
+
+
 def test_fused_calibration_with_peaks_and_clipped_runs():
     """Gaussian peaks clipped in runs (the repair fits), with a few dark frames."""
     rng = np.random.default_rng(7)
@@ -264,7 +294,8 @@ def test_fused_kernel_with_no_valid_frame():
     lam = np.ones((9, 3), np.float32)
     fv = np.zeros(9, bool)
     sat = rng.random((6, 9)) < 0.5
-    p, c, v, m = _calibrate_target(seq, np.zeros((6, 3)), lam, fv, sat, n=10, n_side=15)
+    k = np.ones((9, 3), np.float32)
+    p, c, v, m = _calibrate_target(seq, np.zeros((6, 3)), k, lam, fv, sat, n=10, n_side=15)
     assert _same(p, seq) and not c.any() and not v.any() and not m.any()
 
 

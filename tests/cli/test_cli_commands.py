@@ -24,8 +24,11 @@ def _run(*args: str):
     [
         ((), ["simulate", "reconstruct", "demo"]),
         (("simulate",), ["--out", "--width", "--height", "--frames", "--seed", "--no-progress"]),
-        (("reconstruct",), ["CAPTURE", "--out", "--resolution", "--no-align", "--no-progress"]),
-        (("demo",), ["--out", "--quick", "--resolution", "--no-progress"]),
+        (
+            ("reconstruct",),
+            ["CAPTURE", "--out", "--resolution", "--no-align", "--references", "--no-progress"],
+        ),
+        (("demo",), ["--out", "--quick", "--resolution", "--references", "--no-progress"]),
     ],
     ids=["main", "simulate", "reconstruct", "demo"],
 )

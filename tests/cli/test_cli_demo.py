@@ -23,6 +23,10 @@ def test_demo_writes_everything_and_ends_with_the_summary_line(tmp_path, capsys)
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert re.fullmatch(r"mean error \d+\.\d %, worst \d+\.\d %", last), last
     assert summary["worst_error"] >= summary["mean_error"] > 0
+    # the demo runs the locality-aware references (falling back to the paper's if unreliable)
+    assert summary["references"] in ("local", "chart")
+    method = json.loads((out / "svbrdf" / "svbrdf.json").read_text())["method"]
+    assert method["references"] == summary["references"] and "locality" in method
     # the target's materials are not on the chart (the demo's promise)
     chart = json.loads((out / "capture" / "chart.json").read_text())
     names = set(summary["materials"])

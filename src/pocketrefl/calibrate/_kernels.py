@@ -227,6 +227,7 @@ _ROW_BLOCK = 64
 def calibrate_rows(
     seq,
     off,
+    off_scale,
     lam,
     frame_valid,
     saturated,
@@ -248,14 +249,16 @@ def calibrate_rows(
     """The whole per-texel calibration in one pass over each row (method.md §4, Eqs. 5–7).
 
     Inputs: ``seq`` (P, T, 3) float32 linear samples, ``off`` (P, 3) float32 light-off values,
-    ``lam`` (T, 3) float32 the Lambertian tile's r̃_L, ``frame_valid`` (T,) bool, ``saturated``
-    (P, T) bool; the interpolation of the invalid frames (``fill_t`` (B,) int64 frames, from
-    ``fill_lo`` / ``fill_hi`` with float32 weights ``fill_w``; ``fill_zero``: no valid frame at
-    all); ``n``, ``n_side``, ``max_gain`` as :func:`normalize_rows` / :func:`repair_rows`;
+    ``off_scale`` (T, 3) float32 factors of the light-off values per frame (ones: Eq. 5's plain
+    subtraction; ``off * off_scale`` is rounded to float32 first), ``lam`` (T, 3) float32 the
+    Lambertian tile's r̃_L, ``frame_valid`` (T,) bool, ``saturated`` (P, T) bool; the
+    interpolation of the invalid frames (``fill_t`` (B,) int64 frames, from ``fill_lo`` /
+    ``fill_hi`` with float32 weights ``fill_w``; ``fill_zero``: no valid frame at all); ``n``,
+    ``n_side``, ``max_gain`` as :func:`normalize_rows` / :func:`repair_rows`;
     ``scale`` (3,) float32 per-channel factors of the stored ``cal`` (ones: none).
 
-    Outputs (written): ``partial`` (P, T, 3) max(seq − off, 0) if ``keep_partial`` (else it is
-    not touched and may be a dummy); ``cal`` (P, T, 3) (partial / lam) * scale
+    Outputs (written): ``partial`` (P, T, 3) max(seq − off · off_scale, 0) if ``keep_partial``
+    (else it is not touched and may be a dummy); ``cal`` (P, T, 3) (partial / lam) * scale
     at valid frames, else 0 * scale (the division and the product rounded to float32 one after
     the other, as ``cal = partial / lam; cal *= scale`` in numpy; the validity and the matching
     signal use the unscaled quotient); ``cal`` may be ``seq`` itself (each sample is read
@@ -288,9 +291,9 @@ def calibrate_rows(
             o1 = off[p, 1]
             o2 = off[p, 2]
             for t in range(T):
-                d0 = seq[p, t, 0] - o0
-                d1 = seq[p, t, 1] - o1
-                d2 = seq[p, t, 2] - o2
+                d0 = seq[p, t, 0] - o0 * off_scale[t, 0]
+                d1 = seq[p, t, 1] - o1 * off_scale[t, 1]
+                d2 = seq[p, t, 2] - o2 * off_scale[t, 2]
                 # np.maximum(d, 0): d itself when d >= 0 or NaN
                 if not (d0 >= zero or np.isnan(d0)):
                     d0 = zero

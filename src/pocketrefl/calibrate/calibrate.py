@@ -57,9 +57,13 @@ def _f32(a: ArrayLike) -> NDArray[np.float32]:
 
 
 def subtract_ambient(
-    seq: ArrayLike, off: ArrayLike, *, out: NDArray[np.float32] | None = None
+    seq: ArrayLike,
+    off: ArrayLike,
+    *,
+    out: NDArray[np.float32] | None = None,
+    off_scale: ArrayLike | None = None,
 ) -> NDArray[np.float32]:
-    """Remove ambient light: r̃(t) = max(r(t) − r_off, 0) (method.md §4, step 2).
+    """Remove ambient light: r̃(t) = max(r(t) − k(t) r_off, 0) (method.md §4, step 2).
 
     Parameters
     ----------
@@ -69,6 +73,12 @@ def subtract_ambient(
         ``(..., C)`` linear values of the light-off frame, one per sequence.
     out
         Optional float32 output of ``seq``'s shape (may be ``seq`` itself for in-place).
+    off_scale
+        Optional ``(T, C)`` factors k(t) of the light-off values per frame: the exposure and
+        white balance of frame t relative to the light-off frame's (e.g.
+        :attr:`pocketrefl.geometry.LightEstimate.exposure_ratio`). ``None``: k = 1, the paper's
+        plain subtraction, which removes too much ambient wherever auto-exposure darkened the
+        frame (docs/research/locality).
 
     Returns
     -------
@@ -78,11 +88,30 @@ def subtract_ambient(
     o = np.asarray(off, dtype=np.float32)
     if s.ndim < 2 or o.shape != s.shape[:-2] + s.shape[-1:]:
         raise ShapeError("off", f"{s.shape[:-2] + s.shape[-1:]} (seq {s.shape} without T)", o.shape)
+    o = o[..., None, :]
+    if off_scale is not None:
+        k = _off_scale(off_scale, s.shape[-2:])
+        o = np.multiply(o, k, dtype=np.float32)
     if out is None:
         out = np.empty(s.shape, dtype=np.float32)
-    np.subtract(s, o[..., None, :], out=out, dtype=np.float32, casting="unsafe")
+    np.subtract(s, o, out=out, dtype=np.float32, casting="unsafe")
     np.maximum(out, 0.0, out=out)
     return out
+
+
+def _off_scale(off_scale: ArrayLike, shape: tuple[int, ...]) -> NDArray[np.float32]:
+    """``off_scale`` as a checked, contiguous float32 ``(T, C)`` array of finite values > 0."""
+    k = np.ascontiguousarray(off_scale, dtype=np.float32)
+    if k.shape != tuple(shape):
+        raise ShapeError("off_scale", f"(T, C) = {tuple(shape)}", k.shape)
+    if not np.all(np.isfinite(k) & (k > 0)):
+        raise InputError(
+            "the light-off scale factors must be finite and positive",
+            field="off_scale",
+            value=float(k[~(np.isfinite(k) & (k > 0))][0]),
+            hint="Pass None for the plain light-off subtraction",
+        )
+    return k
 
 
 def divide_lambertian(
@@ -356,6 +385,7 @@ def calibrate(
     keep_partial: bool = True,
     scale: ArrayLike | None = None,
     overwrite: bool = False,
+    off_scale: ArrayLike | None = None,
 ) -> Calibrated:
     """Calibrate every target texel and chart tile of a sampled capture (method.md §4).
 
@@ -373,6 +403,10 @@ def calibrate(
     array: ``cal.target`` is then ``samples.target``, and the samples no longer hold the linear
     values. For a caller that does not need the samples afterwards (the pipeline); it saves the
     allocation and first touch of 708 MB at 256 × 256 × 900.
+
+    ``off_scale`` (``(T, 3)``) scales the light-off values per frame before they are
+    subtracted, for tiles and target alike (:func:`subtract_ambient`); ``None``: Eq. 5 as the
+    paper.
 
     Parameters
     ----------
@@ -406,7 +440,9 @@ def calibrate(
     lamb = samples.lambertian_index
     if chart is not None:
         lamb = samples.tile_names.index(chart.lambertian.name)
-    tiles_partial = subtract_ambient(samples.tiles, samples.light_off.tiles)
+    T = samples.tiles.shape[1]
+    k = np.ones((T, 3), np.float32) if off_scale is None else _off_scale(off_scale, (T, 3))
+    tiles_partial = subtract_ambient(samples.tiles, samples.light_off.tiles, off_scale=k)
     lam = tiles_partial[lamb]
     tiles_cal, ok = divide_lambertian(tiles_partial, lam, floor=floor)
     frame_valid = ok & ~samples.tiles_saturated[lamb]
@@ -419,6 +455,7 @@ def calibrate(
     target_partial, target_cal, target_valid, target_match = _calibrate_target(
         samples.target,
         samples.light_off.target,
+        k,
         lam,
         frame_valid,
         samples.target_saturated,
@@ -479,6 +516,7 @@ def _fill_plan(
 def _calibrate_target(
     seq: ArrayLike,
     off: ArrayLike,
+    off_scale: NDArray[np.float32],
     lam: NDArray[np.float32],
     frame_valid: NDArray[np.bool_],
     saturated: ArrayLike,
@@ -519,9 +557,9 @@ def _calibrate_target(
     valid = np.empty((P, T), dtype=np.bool_)
     match = np.empty((P, T), dtype=np.float32)
     _kernels.calibrate_rows(
-        s, o, _f32(lam), fv, sat, fill_t, fill_lo, fill_hi, fill_w, bool(fill_zero),
-        int(n), int(n_side), float(max_gain), bool(keep_partial), sc, partial, cal, valid,
-        match,
+        s, o, _f32(off_scale), _f32(lam), fv, sat, fill_t, fill_lo, fill_hi, fill_w,
+        bool(fill_zero), int(n), int(n_side), float(max_gain), bool(keep_partial), sc, partial,
+        cal, valid, match,
     )  # fmt: skip
     return (partial if keep_partial else None), cal, valid, match
 

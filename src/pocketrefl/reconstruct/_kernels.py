@@ -661,3 +661,28 @@ def solve_pixels_kernel(
                     out_res[p] = res
                     out_yty[p] = ytys[f]
                     out_nvalid[p] = nv
+
+
+@pjit
+def lerp_columns(src, lo, w, out):
+    """Linear interpolation along the second axis: ``out[r, c] = (1 - w[c]) src[r, lo[c]] +
+    w[c] src[r, lo[c] + 1]`` (the locality-aware references between their rendered columns).
+
+    ``src`` (R, N, K) float64, ``lo`` (C,) int64 in ``[0, N - 2]``, ``w`` (C,) float64, ``out``
+    (R, C, K) float64 (written). Each value is the two-term expression above in float64, as
+    the numpy expression ``(1 - w) * s0 + w * s1``.
+    """
+    R = src.shape[0]
+    C = lo.shape[0]
+    K = src.shape[2]
+    for rc in prange(R * C):
+        r = rc // C
+        c = rc % C
+        i = lo[c]
+        wc = w[c]
+        w0 = 1.0 - wc
+        s0 = src[r, i]
+        s1 = src[r, i + 1]
+        o = out[r, c]
+        for k in range(K):
+            o[k] = w0 * s0[k] + wc * s1[k]

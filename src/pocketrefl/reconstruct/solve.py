@@ -29,8 +29,10 @@ from __future__ import annotations
 
 import numbers
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -38,7 +40,7 @@ from pocketrefl._shared.errors import InputError, ShapeError
 
 from . import _kernels
 
-__all__ = ["SolveResult", "solve_pixels"]
+__all__ = ["SolveResult", "solve_pixels", "solve_pixels_local"]
 
 #: Pixels per chunk (bounds the float64 copy of R and the projections in memory).
 CHUNK = 2048
@@ -357,6 +359,13 @@ def solve_pixels(
         if progress is not None:
             progress(p1 - p0)
 
+    return _result(u, best, dcol, scol, res, yty, nvalid, nb, pix_shape, T)
+
+
+def _result(u, best, dcol, scol, res, yty, nvalid, nb, pix_shape, T) -> SolveResult:
+    """The :class:`SolveResult` of the kernel's per-pixel outputs."""
+    P = u.shape[0]
+    k = nb.shape[1]
     u0 = u[:, 0].copy()
     uj = np.ascontiguousarray(u[:, 1:])
     ssum = uj.sum(axis=1)
@@ -382,3 +391,94 @@ def solve_pixels(
         residual_relative=sh(rel),
         n_dropped=sh(T - nvalid),
     )
+
+
+def solve_pixels_local(
+    a: ArrayLike,
+    B: ArrayLike,
+    R: ArrayLike,
+    *,
+    R_sat: ArrayLike | None = None,
+    neighbourhoods: ArrayLike,
+    n_colour: int = 10,
+    prune: bool = True,
+) -> SolveResult:
+    """:func:`solve_pixels` with responses of their own for every pixel (locality-aware).
+
+    Each pixel p is solved against its own ``a[p]`` and ``B[p]`` (e.g. the chart's references
+    as they would respond at the pixel's position, :mod:`pocketrefl.reconstruct.locality`)
+    instead of one set shared by all pixels; Eqs. 14-16 and every rule of :func:`solve_pixels`
+    are otherwise the same, and a pixel whose responses equal the shared ones gets the same
+    result bit for bit. The references are never saturated here (model responses).
+
+    Parameters
+    ----------
+    a : array_like, shape (P, T)
+        Each pixel's normalized diffuse response.
+    B : array_like, shape (P, J, T)
+        Each pixel's normalized specular responses of the J references.
+    R, R_sat, neighbourhoods, n_colour, prune
+        As :func:`solve_pixels`, with ``R`` of shape ``(P, T, 3)``.
+    """
+    aa = np.asarray(a, dtype=np.float64)
+    if aa.ndim != 2 or aa.shape[0] < 1 or aa.shape[1] < 1:
+        raise ShapeError("a", "(P, T)", aa.shape)
+    P, T = aa.shape
+    Ba = np.asarray(B, dtype=np.float64)
+    if Ba.ndim != 3 or Ba.shape[0] != P or Ba.shape[2] != T or Ba.shape[1] < 1:
+        raise ShapeError("B", f"({P}, J, {T}) with J >= 1", Ba.shape)
+    J = Ba.shape[1]
+    if not (np.all(np.isfinite(aa)) and np.all(np.isfinite(Ba))):
+        raise InputError("the per-pixel responses a or B hold NaN or inf", field="B")
+    Rr = np.asarray(R)
+    if Rr.shape != (P, T, 3):
+        raise ShapeError("R", f"({P}, {T}, 3)", Rr.shape)
+    Rs = _bool_mask(R_sat, "R_sat", (P, T))
+    if isinstance(n_colour, bool) or not isinstance(n_colour, numbers.Integral) or n_colour < 1:
+        raise InputError("n_colour must be an integer >= 1", field="n_colour", value=n_colour)
+    nb = _check_neighbourhoods(neighbourhoods, J)
+    S, k = nb.shape
+    rows = np.concatenate([np.zeros((S, 1), dtype=np.int64), nb + 1], axis=1)
+    # no reference saturates: empty S_F and frame groups
+    smask = np.zeros((S, T), dtype=np.uint8)
+    sptr = np.zeros(S + 1, dtype=np.int64)
+    empty = np.zeros(0, dtype=np.int64)
+    gptr = np.zeros(1, dtype=np.int64)
+    fgptr = np.zeros(S + 1, dtype=np.int64)
+    sat = np.zeros((P, T), np.uint8) if Rs is None else np.ascontiguousarray(Rs).view(np.uint8)
+    Rin = np.ascontiguousarray(Rr)
+    if Rin.dtype not in (np.float32, np.float64):
+        Rin = Rin.astype(np.float64)
+    Rc = np.empty((P, T, 3))
+    if _kernels.prepare_chunk(Rin, sat, Rc):
+        _nonfinite(Rin, sat.view(bool), "R", "R_sat")
+    X = np.empty((P, J + 1, T))
+    X[:, 0] = aa
+    X[:, 1:] = Ba
+    G = np.matmul(X, X.transpose(0, 2, 1))
+    MF = np.ascontiguousarray(G[:, rows[:, :, None], rows[:, None, :]])
+    Q = np.matmul(X, Rc)
+    u = np.empty((P, k + 1))
+    best = np.empty(P, dtype=np.int64)
+    dcol = np.empty((P, 3))
+    scol = np.empty((P, 3))
+    res = np.empty(P)
+    yty = np.empty(P)
+    nvalid = np.empty(P, dtype=np.int64)
+
+    def run(lo: int, hi: int) -> None:
+        numba.set_num_threads(1)  # thread-local: one pixel per call, threads over pixels
+        for p in range(lo, hi):
+            q = slice(p, p + 1)
+            _kernels.solve_pixels_kernel(
+                np.ascontiguousarray(X[p].T), nb, MF[p], smask, sptr, empty, gptr, empty,
+                fgptr, empty, Rc[q], sat[q], Q[q], int(n_colour), bool(prune), u[q], best[q],
+                dcol[q], scol[q], res[q], yty[q], nvalid[q],
+            )  # fmt: skip
+
+    n_threads = max(1, min(numba.get_num_threads(), P))
+    edges = np.linspace(0, P, n_threads + 1).astype(int)
+    with ThreadPoolExecutor(n_threads) as pool:
+        for f in [pool.submit(run, lo, hi) for lo, hi in zip(edges[:-1], edges[1:], strict=True)]:
+            f.result()
+    return _result(u, best, dcol, scol, res, yty, nvalid, nb, (P,), T)

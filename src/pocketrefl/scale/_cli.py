@@ -64,11 +64,28 @@ def scale_kwargs(tile_size, workers, scheduler, no_resume) -> dict:
 @click.option("--resolution", type=int, default=None, help="Rectified map size (longer side).")
 @click.option("-k", "--neighbours", "k", default=8, show_default=True, help="k of Eq. 3.")
 @click.option("--search", type=click.Choice(["grid", "full"]), default="grid", show_default=True)
+@click.option(
+    "--references",
+    type=click.Choice(["chart", "local"]),
+    default="chart",
+    show_default=True,
+    help="As `pocketrefl reconstruct --references`.",
+)
 @scale_options
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @friendly
 def batch(
-    captures, out, resolution, k, search, tile_size, workers, scheduler, no_resume, no_progress
+    captures,
+    out,
+    resolution,
+    k,
+    search,
+    references,
+    tile_size,
+    workers,
+    scheduler,
+    no_resume,
+    no_progress,
 ):
     """Reconstruct many captures into OUT/<capture name>, skipping those already done."""
     from .batch import batch_reconstruct
@@ -79,6 +96,7 @@ def batch(
         resolution=resolution,
         k=k,
         search=search,
+        references=references,
         progress=not no_progress,
         **scale_kwargs(tile_size, workers, scheduler, no_resume),
     )

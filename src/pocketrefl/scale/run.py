@@ -78,6 +78,7 @@ class TileParams:
     seed: int = 0
     band: int | None = None
     search: str = "grid"
+    references: str = "chart"
 
 
 def work_folder(out: str | Path) -> Path:
@@ -129,7 +130,7 @@ def run_tile(work: str, k: int, capture: str, params: dict[str, Any]) -> dict[st
     """
     from ..capture.spec import load_capture
     from ..chart import load_chart
-    from ..pipeline import reconstruct_samples
+    from ..pipeline import _json_ready, locality_key, reconstruct_samples
 
     with _TASK_LOCK:
         w = Path(work)
@@ -142,6 +143,11 @@ def run_tile(work: str, k: int, capture: str, params: dict[str, Any]) -> dict[st
             samples = store.tile_samples(meta, k)
         if len(_CHART_CACHE) > 4:
             _CHART_CACHE.clear()
+        if params.get("references") == "local":  # estimated once for the map (solve_tiled)
+            key = locality_key(samples)
+            if key not in _CHART_CACHE and (w / "locality.pkl").is_file():
+                with open(w / "locality.pkl", "rb") as fh:
+                    _CHART_CACHE[key] = pickle.load(fh)
         sol, diag = reconstruct_samples(
             samples,
             chart,
@@ -161,6 +167,8 @@ def run_tile(work: str, k: int, capture: str, params: dict[str, Any]) -> dict[st
         for name in _CHART:
             arrays[name] = np.asarray(diag[name])
         arrays["reference"] = np.array(diag["reference"])
+        arrays["references"] = np.array(diag["references"])
+        arrays["locality"] = np.array(json.dumps(_json_ready(diag["locality"])))
         with atomic_path(_tile_file(w, k)) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, **arrays)
@@ -277,11 +285,29 @@ def _assemble(work: Path, store: TileStore) -> tuple[SolveResult, dict[str, Any]
             if not chart:
                 chart = {n: z[n] for n in _CHART}
                 chart["reference"] = str(z["reference"])
+                chart["references"] = str(z["references"])
+                chart["locality"] = json.loads(str(z["locality"]))
             elif str(z["reference"]) != chart["reference"]:  # pragma: no cover - chart-only
                 raise RuntimeError(f"tile {t.index} chose another reference")
+            elif str(z["references"]) != chart["references"]:  # pragma: no cover
+                raise RuntimeError(f"tile {t.index} used other references")
     P = ry * rx
     sol = SolveResult(**{n: v.reshape(P, *v.shape[2:]) for n, v in full.items()})
     return sol, chart
+
+
+def _locality(work: Path, meta: Any, chart: Any, timings: Timings, progress: bool) -> None:
+    """The locality estimate of the map (``references="local"``), once, into the work folder:
+    every tile task (any process) reads it instead of fitting the light again."""
+    from ..pipeline import locality_setup
+
+    if (work / "locality.pkl").is_file():
+        return
+    with timings.stage("geometry"):
+        setup = locality_setup(meta, chart, progress)
+    with atomic_path(work / "locality.pkl") as tmp:
+        with open(tmp, "wb") as fh:
+            pickle.dump(setup, fh)
 
 
 def solve_tiled(
@@ -320,6 +346,8 @@ def solve_tiled(
         meta, store, sampled = _sample(cap, chart, work, resolution, tile_size, progress)
     timings.items["sample"] = (meta.n_frames, "frames")
     pending = [t.index for t in store.tiles if not _tile_file(work, t.index).is_file()]
+    if params.references == "local" and pending:
+        _locality(work, meta, chart, timings, progress)
     t0 = time.perf_counter()
     stages = _run_tiles(
         work, pending, str(capture_json), params, workers, scheduler, progress, store

@@ -316,6 +316,12 @@ class TileStore:
             target_saturated=sat,
             light_off=dataclasses.replace(meta.light_off, target=off),
             resolution=self.tiles[k].window_shape,
+            # where the window lies in the whole map (locality-aware references need it)
+            extra={
+                **meta.extra,
+                "window": (self.tiles[k].r0, self.tiles[k].c0),
+                "map_resolution": self.resolution,
+            },
         )
 
 

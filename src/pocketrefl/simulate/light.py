@@ -2,7 +2,7 @@
 
 The tube is a segment of length ``L`` (mm) whose radiant intensity per unit length is
 ``dI = I0 sin(psi) dl`` (``psi``: angle between the tube axis and the emission direction).
-Irradiance and reflected radiance are integrals along it (``_kernels.py``):
+Irradiance and reflected radiance are integrals along it (:mod:`pocketrefl._shared.line_light`):
 
 * irradiance of a receiver (closed form, derived in :func:`segment_irradiance`);
 * reflected radiance of a BRDF: the Lambertian part through the closed form, the specular part by
@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._shared.errors import InputError
+from .._shared.line_light import gauss_legendre01
 from .._shared.validation import as_vectors
 from . import _kernels as K
 
@@ -35,21 +36,6 @@ __all__ = [
 
 #: Default I0 (relative units per mm): irradiance ≈ 0.975 one metre below a 400 mm tube's centre.
 DEFAULT_INTENSITY = 2500.0
-
-
-def gauss_legendre01(nmax: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Gauss–Legendre tables on ``[0, 1]``: row ``n`` holds the ``n``-point rule in ``[:n]``.
-
-    Returns nodes and weights, each of shape ``(nmax + 1, nmax)`` (row 0 empty, zero padded).
-    """
-    nmax = int(nmax)
-    x = np.zeros((nmax + 1, nmax))
-    w = np.zeros((nmax + 1, nmax))
-    for n in range(1, nmax + 1):
-        xn, wn = np.polynomial.legendre.leggauss(n)
-        x[n, :n] = 0.5 * (xn + 1.0)
-        w[n, :n] = 0.5 * wn
-    return x, w
 
 
 def smooth_noise(rng: np.random.Generator, n: int, *, modes: int = 6, cycles: float = 4.0):

@@ -26,6 +26,11 @@ reconstruction of a case with one switch changed):
     The sweep target with the chart ``pocketrefl chart design`` makes from the whole database
     at its default 5 % threshold (more references than the default chart's 23).
 
+Every sweep case (and the main case with the ablations) is also reconstructed with the
+``local`` variant: the chart's references rendered at every texel with the camera and light
+path estimated from the capture (:mod:`pocketrefl.reconstruct.locality`); ``paper`` stays the
+paper's method, the baseline.
+
 Captures are cached under ``OUT/captures/<case>/`` (an interrupted run resumes there).
 """
 
@@ -89,6 +94,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "k=4": {"k": 4},
     "k=12": {"k": 12},
     "no repair": {"repair": False},
+    # the chart's references rendered at every texel with the camera and light path estimated
+    # from the capture (pocketrefl.reconstruct.locality): the project's answer to locality
+    "local": {"references": "local"},
 }
 
 
@@ -122,7 +130,8 @@ def plan(quick: bool = False, parts: Sequence[str] = PARTS) -> list[Case]:
             )
     if quick:
         quick_setup = Setup(width=320, height=180, frames=240, resolution=32)
-        cases = [Case("quick", "main", quick_setup, _materials(8), ["paper", "no DTW"])]
+        variants = ["paper", "no DTW", "local"]
+        cases = [Case("quick", "main", quick_setup, _materials(8), variants)]
         return [c for c in cases if c.part in parts]
     main = Case("main", "main", Setup(), _materials(1), ["paper"])
     if "ablations" in parts:
@@ -136,7 +145,7 @@ def plan(quick: bool = False, parts: Sequence[str] = PARTS) -> list[Case]:
         name = "sweep" if s == sweep else "sweep-" + "-".join(f"{k}{v}" for k, v in kw.items())
         if any(c.name == name for c in cases):
             return
-        cases.append(Case(name, part, s, mats, ["paper"], label=label))
+        cases.append(Case(name, part, s, mats, ["paper", "local"], label=label))
 
     if {"locality", "robustness", "holdout", "designed"} & set(parts):
         add("sweep", "sweep baseline")
@@ -156,11 +165,12 @@ def plan(quick: bool = False, parts: Sequence[str] = PARTS) -> list[Case]:
             add("robustness", f"{n} frames", frames=n)
     if "holdout" in parts:
         cases.append(
-            Case("holdout", "holdout", sweep, mats, ["paper"], "holdout", "hold-out chart")
+            Case("holdout", "holdout", sweep, mats, ["paper", "local"], "holdout", "hold-out chart")
         )
     if "designed" in parts:
         label = "chart designed at 5 %"
-        cases.append(Case("designed", "designed", sweep, mats, ["paper"], "designed", label))
+        v = ["paper", "local"]
+        cases.append(Case("designed", "designed", sweep, mats, v, "designed", label))
     return cases
 
 

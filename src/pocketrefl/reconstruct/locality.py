@@ -1,0 +1,193 @@
+"""Locality-aware references: the chart's references as they would respond at each texel.
+
+The paper reconstructs every texel from the responses b_j measured on the chart tiles (Eq. 13),
+aligned in time by DTW (§5). A tile sits elsewhere than the texel, so under a local light and a
+local view its response differs from what material j would give at the texel: DTW fixes the
+timing, not the gain (the light's distance) nor the lobe's shape (the view and the light's
+direction). On the default demo that is most of the error (docs/research/locality).
+
+With the camera and the light's path estimated from the capture itself
+(:mod:`pocketrefl.geometry`), the references are rendered at the texel's own position with the
+chart's known BRDFs, for the capture's own frames (so the texel needs no alignment):
+
+* ``a(x, t) = E(x, t) / E_L(t)``: the texel's irradiance over the Lambertian tile's, the diffuse
+  response of Eq. 12 (the paper's a = 1 assumes the two equal);
+* ``b_j(x, t) = g_j π Σ_c S_j,c(x, t) / (E_L(t) Σ_c s_j,c)``: reference j's specular radiance
+  towards the eye over the Lambertian tile's diffuse radiance, normalized as Eq. 13, times the
+  gain g_j that matches the model of tile j to its measured b_j (:func:`reference_gains`).
+
+The line-light responses vary slowly along the tube (x) and fast across it (y): each texel row
+is rendered at a few columns and interpolated linearly in x between them (9 columns per row of
+a 128-texel map move the demo's figures by < 0.01 %, docs/research/locality/estimator).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._shared.errors import InputError
+from ..brdf.split import split
+from . import _kernels
+
+__all__ = ["LocalReferences", "reference_gains", "COLUMNS", "GAIN_RANGE"]
+
+#: Columns per texel row at which the references are rendered (linear in x between them).
+COLUMNS = 9
+
+#: Gains g_j outside this range mean the model does not describe tile j (a wrong chart file, a
+#: light path that is off): the caller falls back to the paper's references.
+GAIN_RANGE = (0.7, 1.4)
+
+#: Floor of E_L (irradiance for I0 = 1, 1/mm²) below which a frame's model is not divided by
+#: it (such frames are invalid in the calibration anyway: the Lambertian tile is dark there).
+_EL_FLOOR = 1e-12
+
+
+def reference_gains(
+    model: NDArray[np.float64], measured: NDArray[np.float64], saturated: NDArray[np.bool_]
+) -> NDArray[np.float64]:
+    """Least-squares gains g_j with ``g_j model_j ≈ measured_j`` over the unsaturated frames.
+
+    Parameters
+    ----------
+    model
+        ``(J, T)`` model b_j of the tiles (:attr:`pocketrefl.geometry.LightEstimate.
+        tile_specular`).
+    measured
+        ``(J, T)`` measured b_j (Eq. 13 of the unaligned calibrated tiles).
+    saturated
+        ``(J, T)`` frames to leave out.
+
+    Returns
+    -------
+    ``(J,)`` float64; NaN where the model is 0 at every usable frame.
+    """
+    ok = ~saturated & np.isfinite(measured)
+    m = np.where(ok, model, 0.0)
+    num = np.sum(m * np.where(ok, measured, 0.0), axis=1)
+    den = np.sum(m * m, axis=1)
+    return np.divide(num, den, out=np.full(len(den), np.nan), where=den > 0)
+
+
+@dataclass(frozen=True)
+class LocalReferences:
+    """The per-texel responses a(x), b_j(x) of a map, generated block by block.
+
+    Attributes
+    ----------
+    camera
+        :class:`pocketrefl.geometry.Camera` of the capture.
+    light
+        :class:`pocketrefl.geometry.LightEstimate` (its ``ends``, ``brdf_params`` and
+        ``lambertian_irradiance`` are used).
+    gains
+        ``(J,)`` g_j (:func:`reference_gains`).
+    resolution
+        ``(R_y, R_x)`` of the whole map.
+    chart
+        The chart (its specular tiles' Σ_c s_j,c normalize b_j as Eq. 13).
+    columns
+        Columns rendered per texel row (:data:`COLUMNS`); at least 2, at most R_x.
+    """
+
+    camera: object
+    light: object
+    gains: NDArray[np.float64]
+    resolution: tuple[int, int]
+    chart: object
+    columns: int = COLUMNS
+
+    def __post_init__(self) -> None:
+        J = self.light.brdf_params.shape[0]
+        if np.shape(self.gains) != (J,) or not np.all(np.isfinite(self.gains)):
+            raise InputError(
+                f"the reference gains must be {J} finite values", field="gains", value=self.gains
+            )
+        if not (isinstance(self.columns, int) and self.columns >= 2):
+            raise InputError("columns must be an integer >= 2", field="columns", value=self.columns)
+
+    def _norms(self) -> NDArray[np.float64]:
+        return np.array([float(np.sum(split(t.brdf).s)) for t in self.chart.specular])
+
+    def rows(
+        self, r0: int, r1: int, c0: int = 0, c1: int | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(a, B)`` of the texels of rows ``[r0, r1)`` and columns ``[c0, c1)`` of the map.
+
+        Returns
+        -------
+        a : (n, T) float64
+            a(x) per texel, row-major (``n = (r1 - r0) (c1 - c0)``).
+        B : (n, J, T) float64
+            b_j(x) per texel.
+        """
+        from ..geometry import render_points
+
+        ry, rx = self.resolution
+        c1 = rx if c1 is None else c1
+        if not (0 <= r0 < r1 <= ry and 0 <= c0 < c1 <= rx):
+            raise InputError(
+                f"texel block outside the {ry} x {rx} map", field="rows", value=(r0, r1, c0, c1)
+            )
+        nodes = np.linspace(0.0, rx - 1.0, min(self.columns, rx))
+        rows = np.arange(r0, r1)
+        pts = self.camera.texel_points(self.resolution, rows, nodes).reshape(-1, 2)
+        E, S = render_points(pts, self.camera.eye, self.light.ends, self.light.brdf_params)
+        EL = np.maximum(np.asarray(self.light.lambertian_irradiance, float), _EL_FLOOR)
+        scale = np.pi * self.gains / self._norms()
+        nr, nn, T, J = len(rows), len(nodes), E.shape[1], S.shape[1]
+        a_n = (E / EL[None, :]).reshape(nr, nn, T)
+        B_n = (S.sum(axis=3) * scale[None, :, None] / EL[None, None, :]).reshape(nr, nn, J * T)
+        del S
+        # linear interpolation along x between the rendered columns
+        cols = np.arange(c0, c1, dtype=np.float64)
+        i = np.clip(np.searchsorted(nodes, cols, side="right") - 1, 0, nn - 2).astype(np.int64)
+        w = np.ascontiguousarray((cols - nodes[i]) / (nodes[i + 1] - nodes[i]))
+        a = np.empty((nr, len(cols), T))
+        B = np.empty((nr, len(cols), J * T))
+        _kernels.lerp_columns(np.ascontiguousarray(a_n), i, w, a)
+        _kernels.lerp_columns(np.ascontiguousarray(B_n), i, w, B)
+        n = nr * len(cols)
+        return a.reshape(n, T), B.reshape(n, J, T)
+
+    def blocks(self, rows_per_block: int) -> Iterator[tuple[int, int]]:
+        """``(r0, r1)`` of consecutive blocks of rows covering the map."""
+        ry = self.resolution[0]
+        for r0 in range(0, ry, rows_per_block):
+            yield r0, min(ry, r0 + rows_per_block)
+
+
+def measured_tile_responses(
+    samples, chart, off_scale: NDArray | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """The specular tiles' measured b_j (Eq. 13) in the capture's own frames (no alignment).
+
+    The tiles are calibrated as :func:`pocketrefl.calibrate.calibrate` does (light-off
+    subtraction, scaled per frame by ``off_scale`` if given, division by the Lambertian tile,
+    times its albedo d_L); then ``b_j = Σ_c (r_j,c − d_j,c) / Σ_c s_j,c``.
+
+    Returns
+    -------
+    B : (J, T) float64
+        In ``chart.specular`` order.
+    saturated : (J, T) bool
+        The tile or the Lambertian tile clipped, or the Lambertian tile too dark.
+    """
+    from ..calibrate.calibrate import divide_lambertian, subtract_ambient
+
+    lam = samples.tile_names.index(chart.lambertian.name)
+    part = subtract_ambient(samples.tiles, samples.light_off.tiles, off_scale=off_scale)
+    cal, ok = divide_lambertian(part, part[lam])
+    cal = cal.astype(np.float64) * np.asarray(chart.lambertian.brdf.diffuse, float)
+    bad = ~ok | samples.tiles_saturated[lam]
+    B, sat = [], []
+    for t in chart.specular:
+        i = samples.tile_names.index(t.name)
+        sp = split(t.brdf)
+        B.append((cal[i] - sp.d[None, :]).sum(axis=1) / float(np.sum(sp.s)))
+        sat.append(samples.tiles_saturated[i] | bad)
+    return np.array(B), np.array(sat)

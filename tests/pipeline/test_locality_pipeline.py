@@ -1,0 +1,119 @@
+"""The locality-aware path of the pipeline (``references="local"``) end to end.
+
+A small grid capture (320 x 180, 120 lit frames, 16 x 16 texels, seed 3) of four database
+materials that are not on the chart. Measured on it (observed-direction errors, %, 4 texels
+per material; chart → local): blue-acrylic 24.5 → 10.9, brass 49.5 → 9.1, white-paint
+1.8 → 0.5, silver-metallic-paint 9.8 → 2.5; mean 21.4 → 5.8. The tests ask for less than
+half the paper path's mean error and no material worse by more than 1 point.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pocketrefl.brdf import get_material
+from pocketrefl.pipeline import reconstruct
+from pocketrefl.validate import load_ground_truth
+from pocketrefl.validate.errors import observed_errors
+
+MATERIALS = ("blue-acrylic", "brass", "white-paint", "silver-metallic-paint")
+SIM = {"width": 320, "height": 180, "frames": 120, "seed": 3, "target": "grid"}
+RES = 16
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from pocketrefl.simulate import simulate_capture
+
+    out = tmp_path_factory.mktemp("locality") / "capture"
+    return simulate_capture(
+        out, materials=[get_material(n) for n in MATERIALS], progress=False, **SIM
+    )
+
+
+@pytest.fixture(scope="module")
+def runs(capture: Path, tmp_path_factory: pytest.TempPathFactory):
+    out = tmp_path_factory.mktemp("locality-out")
+    chart = reconstruct(capture, None, resolution=RES, progress=False)
+    local = reconstruct(capture, out / "local", resolution=RES, references="local", progress=False)
+    return chart, local
+
+
+def _observed(capture, result):
+    return observed_errors(result.svbrdf, load_ground_truth(capture), capture, per_material=4)
+
+
+def test_local_references_beat_the_papers_path(capture, runs):
+    chart, local = runs
+    assert chart.diagnostics["references"] == "chart"
+    assert local.diagnostics["references"] == "local"
+    e_chart, e_local = _observed(capture, chart), _observed(capture, local)
+    print({m: (round(100 * e_chart[m], 2), round(100 * e_local[m], 2)) for m in e_chart})
+    assert np.mean(list(e_local.values())) < 0.5 * np.mean(list(e_chart.values()))
+    for m in MATERIALS:
+        assert e_local[m] <= e_chart[m] + 0.01, m
+
+
+def test_local_run_records_its_method(runs):
+    _, local = runs
+    doc = json.loads((local.path / "svbrdf.json").read_text())
+    method = doc["method"]
+    assert method["references"] == "local"
+    assert method["search"] is None  # the target is not aligned on this path
+    loc = method["locality"]
+    assert loc["light"]["converged"] is True
+    assert set(loc["gains"]) == {t for t in loc["light"]["gains"]}
+    assert all(0.7 <= g <= 1.4 for g in loc["gains"].values())
+    assert "geometry" in doc["timings"]["stages_s"]
+
+
+def test_tiled_local_run_equals_the_in_memory_one(capture, runs, tmp_path):
+    """Tiles of 8 texels (windows with a halo) get their own texels' references."""
+    _, local = runs
+    tiled = reconstruct(
+        capture, tmp_path / "t", resolution=RES, references="local", tile_size=8, progress=False
+    )
+    assert tiled.diagnostics["references"] == "local"
+    for name in ("diffuse", "specular", "lobe_index", "lobe_weight", "residual"):
+        np.testing.assert_array_equal(
+            getattr(tiled.svbrdf, name), getattr(local.svbrdf, name), err_msg=name
+        )
+
+
+@pytest.mark.parametrize("how", ["not converged", "error"])
+def test_unreliable_estimate_falls_back_to_the_papers_path(capture, runs, monkeypatch, capsys, how):
+    """A light fit that did not converge, or could not run: a warning, and exactly the paper's
+    result."""
+    from types import SimpleNamespace
+
+    import pocketrefl.geometry as geometry
+    from pocketrefl._shared.errors import InputError
+
+    chart, _ = runs
+
+    def failing(*args, **kwargs):
+        if how == "error":
+            raise InputError("no specular tile lights up", field="tiles")
+        return SimpleNamespace(converged=False, reason="a test says so", to_dict=lambda: {})
+
+    monkeypatch.setattr(geometry, "estimate_light_path", failing)
+    r = reconstruct(capture, None, resolution=RES, references="local", progress=False)
+    assert r.diagnostics["references"] == "chart"
+    reason = r.diagnostics["locality"]["fallback"]
+    assert ("a test says so" if how != "error" else "no specular tile lights up") in reason
+    assert "warning" in capsys.readouterr().err
+    for name in ("diffuse", "specular", "lobe_index", "lobe_weight"):
+        np.testing.assert_array_equal(getattr(r.svbrdf, name), getattr(chart.svbrdf, name))
+
+
+def test_unknown_references_is_refused(capture):
+    from pocketrefl._shared.errors import InputError
+
+    with pytest.raises(InputError, match="unknown references 'loca'"):
+        reconstruct(capture, None, resolution=RES, references="loca", progress=False)
