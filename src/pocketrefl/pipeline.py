@@ -125,6 +125,10 @@ SEARCH_METHODS = ("grid", "full")
 #: (:mod:`pocketrefl.reconstruct.locality`).
 REFERENCE_METHODS = ("chart", "local")
 
+#: Tiles whose specular part is below this fraction of their peak reading (model) have their
+#: measured gain clamped into the allowed range rather than failing the estimate.
+WEAK_SPECULAR = 0.4
+
 #: Texels per block of the locality-aware solve (bounds its per-texel responses in memory:
 #: ~170 kB a texel at 900 frames and 23 references).
 LOCAL_BLOCK = 512
@@ -220,6 +224,7 @@ def locality_setup(samples, chart: Chart, progress: bool):
         LocalReferences,
         measured_tile_responses,
         reference_gains,
+        specular_fractions,
     )
 
     info: dict[str, Any] = {}
@@ -244,7 +249,15 @@ def locality_setup(samples, chart: Chart, progress: bool):
     gains = reference_gains(light.tile_specular, B, B_sat)
     names = [t.name for t in chart.specular]
     info["gains"] = {n: round(float(g), 5) for n, g in zip(names, gains, strict=True)}
+    # a weak tile's b_j is a small difference of its reading and its diffuse part: its gain is
+    # only clamped (a video's colour conversion put green-fabric's at 0.67)
+    weak = specular_fractions(chart, light.tile_specular) < WEAK_SPECULAR
     off = ~np.isfinite(gains) | (gains < GAIN_RANGE[0]) | (gains > GAIN_RANGE[1])
+    clamp = off & weak & np.isfinite(gains)
+    if clamp.any():
+        gains = np.clip(gains, *GAIN_RANGE)
+        info["gains_clamped"] = [n for n, c in zip(names, clamp, strict=True) if c]
+        off &= ~clamp
     if off.any():
         bad = ", ".join(f"{n} {g:.3g}" for n, g, o in zip(names, gains, off, strict=True) if o)
         return fallback(
@@ -260,6 +273,7 @@ def locality_setup(samples, chart: Chart, progress: bool):
 
 def _solve_local(local, cal: Calibrated, samples, nb, bar) -> SolveResult:
     """:func:`solve_pixels_local` over blocks of rows, each against its texels' own a and B."""
+    from .reconstruct.locality import leave_out_unobserved
     from .reconstruct.solve import solve_pixels_local
 
     refs, (wr0, wc0) = local
@@ -271,6 +285,7 @@ def _solve_local(local, cal: Calibrated, samples, nb, bar) -> SolveResult:
         r1 = min(ry, r0 + rows_per_block)
         a, B = refs.rows(wr0 + r0, wr0 + r1, wc0, wc0 + rx)
         sl = slice(r0 * rx, r1 * rx)
+        leave_out_unobserved(B, cal.target_valid[sl], refs.support)
         parts.append(
             solve_pixels_local(a, B, cal.target[sl], R_sat=~cal.target_valid[sl], neighbourhoods=nb)
         )

@@ -20,6 +20,7 @@ from pocketrefl.geometry import render_points
 from pocketrefl.pipeline import normalized_responses
 from pocketrefl.reconstruct.locality import (
     LocalReferences,
+    leave_out_unobserved,
     measured_tile_responses,
     reference_gains,
 )
@@ -135,6 +136,7 @@ class _Light:
     ends: np.ndarray
     brdf_params: np.ndarray
     lambertian_irradiance: np.ndarray
+    tile_specular: np.ndarray
 
 
 class _Camera:
@@ -161,7 +163,7 @@ def local_setup():
     ends = np.stack([c - [300.0, 0, 0], c + [300.0, 0, 0]], axis=1)
     params = np.stack([np.asarray(t.brdf.pack(), float) for t in chart.specular])
     EL = np.full(T, 0.001)
-    light = _Light(ends, params, EL)
+    light = _Light(ends, params, EL, np.zeros((len(params), T)))
     gains = np.linspace(0.9, 1.1, len(params))
     return chart, light, gains
 
@@ -170,7 +172,7 @@ def test_local_references_render_every_texel_with_all_columns(local_setup):
     chart, light, gains = local_setup
     cam = _Camera()
     res = (6, 5)
-    refs = LocalReferences(cam, light, gains, res, chart, columns=5)
+    refs = LocalReferences(cam, light, gains, res, chart, columns=5, support=0.0)
     a, B = refs.rows(2, 4)
     pts = cam.texel_points(res, np.arange(2, 4), np.arange(5)).reshape(-1, 2)
     E, S = render_points(pts, cam.eye, light.ends, light.brdf_params)
@@ -186,9 +188,9 @@ def test_local_references_render_every_texel_with_all_columns(local_setup):
 def test_local_references_interpolate_linearly_between_columns(local_setup):
     chart, light, gains = local_setup
     res = (3, 9)
-    refs = LocalReferences(_Camera(), light, gains, res, chart, columns=3)  # columns 0, 4, 8
+    refs = LocalReferences(_Camera(), light, gains, res, chart, columns=3, support=0)  # 0, 4, 8
     a, B = refs.rows(0, 3)
-    full = LocalReferences(_Camera(), light, gains, res, chart, columns=9)
+    full = LocalReferences(_Camera(), light, gains, res, chart, columns=9, support=0)
     af, Bf = full.rows(0, 3)
     a, B, af, Bf = (x.reshape((3, 9) + x.shape[1:]) for x in (a, B, af, Bf))
     for c in (0, 4, 8):  # the rendered columns are exact
@@ -200,6 +202,47 @@ def test_local_references_interpolate_linearly_between_columns(local_setup):
     aw, Bw = refs.rows(1, 3, 2, 7)
     np.testing.assert_array_equal(aw.reshape(2, 5, -1), a[1:3, 2:7])
     np.testing.assert_array_equal(Bw.reshape(2, 5, *B.shape[2:]), B[1:3, 2:7])
+
+
+def test_references_a_texel_does_not_see_are_left_out(local_setup):
+    """b_j(x) is zeroed where its peak is below SUPPORT x the tile's (gain x model) peak."""
+    import dataclasses
+
+    chart, light, gains = local_setup
+    res = (4, 3)
+    _, B = LocalReferences(_Camera(), light, gains, res, chart, support=0).rows(0, 4)
+    texel_peak = B.max(axis=2)  # (n, J)
+    # tile peaks: reference 0 far above every texel's, reference 1 far below, the rest at the
+    # texels' own peak (kept: not below)
+    tile = np.ones_like(light.tile_specular) * (texel_peak.max(axis=0) / gains)[:, None]
+    tile[0] *= 1e6
+    tile[1] *= 1e-6
+    lit = dataclasses.replace(light, tile_specular=tile)
+    _, Bs = LocalReferences(_Camera(), lit, gains, res, chart, support=0.1).rows(0, 4)
+    gone = texel_peak < 0.1 * gains * tile.max(axis=1)
+    assert gone[:, 0].all() and not gone[:, 1:].any()
+    np.testing.assert_array_equal(Bs[:, 0], 0.0)
+    np.testing.assert_array_equal(Bs[:, 1:], B[:, 1:])
+
+
+def test_references_peaking_in_invalid_frames_are_left_out():
+    """A reference whose peak falls in a texel's clipped frames, with only tails (< 10 % of the
+    peak) in its valid ones, is zeroed at that texel; the others are untouched."""
+    T = 60
+    t = np.arange(T)
+    sharp = np.exp(-0.5 * ((t - 30) / 1.0) ** 2)  # < 0.1 of its peak beyond 2.2 frames
+    broad = np.exp(-0.5 * ((t - 30) / 15.0) ** 2)
+    B = np.stack([np.stack([sharp, broad])] * 3)  # (3 texels, 2 refs, T)
+    valid = np.ones((3, T), bool)
+    valid[1, 27:34] = False  # texel 1 clipped over the sharp peak
+    valid[2, 30] = False  # texel 2 clipped at the peak only: its neighbours still see 0.61
+    B0 = B.copy()
+    out = leave_out_unobserved(B, valid, 0.1)
+    np.testing.assert_array_equal(out, [[False, False], [True, False], [False, False]])
+    np.testing.assert_array_equal(B[1, 0], 0.0)
+    B0[1, 0] = 0.0
+    np.testing.assert_array_equal(B, B0)
+    assert not leave_out_unobserved(B0.copy(), valid, 0.0).any()
 
 
 def test_local_references_reject_bad_blocks_and_gains(local_setup):

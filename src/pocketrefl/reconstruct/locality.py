@@ -33,7 +33,15 @@ from .._shared.errors import InputError
 from ..brdf.split import split
 from . import _kernels
 
-__all__ = ["LocalReferences", "reference_gains", "COLUMNS", "GAIN_RANGE"]
+__all__ = [
+    "LocalReferences",
+    "reference_gains",
+    "leave_out_unobserved",
+    "specular_fractions",
+    "COLUMNS",
+    "GAIN_RANGE",
+    "SUPPORT",
+]
 
 #: Columns per texel row at which the references are rendered (linear in x between them).
 COLUMNS = 9
@@ -41,6 +49,16 @@ COLUMNS = 9
 #: Gains g_j outside this range mean the model does not describe tile j (a wrong chart file, a
 #: light path that is off): the caller falls back to the paper's references.
 GAIN_RANGE = (0.7, 1.4)
+
+#: A reference whose rendered peak at a texel is below this fraction of its peak on its own
+#: chart tile (the fitted model there, times its gain) is left out at that texel: its b_j(x) is
+#: set to 0, so the texel's fit gives it no weight. Such a reference's highlight misses the
+#: texel's frames (it falls outside the sweep, or between frames of a fast one); left in, a
+#: tiny b_j(x) takes a huge weight from any mismatch of the model, which is invisible in the
+#: observed slice but wrong everywhere else (measured in the validation sweeps: a specular
+#: coefficient 26x too large for gold-polished with 225 frames, 90x for yellow-matte-plastic
+#: with the camera 0.7x as far).
+SUPPORT = 0.1
 
 #: Floor of E_L (irradiance for I0 = 1, 1/mm²) below which a frame's model is not divided by
 #: it (such frames are invalid in the calibration anyway: the Lambertian tile is dark there).
@@ -92,6 +110,9 @@ class LocalReferences:
         The chart (its specular tiles' Σ_c s_j,c normalize b_j as Eq. 13).
     columns
         Columns rendered per texel row (:data:`COLUMNS`); at least 2, at most R_x.
+    support
+        :data:`SUPPORT`: the fraction of its tile's peak under which a reference is left out
+        at a texel (0: never).
     """
 
     camera: object
@@ -100,6 +121,7 @@ class LocalReferences:
     resolution: tuple[int, int]
     chart: object
     columns: int = COLUMNS
+    support: float = SUPPORT
 
     def __post_init__(self) -> None:
         J = self.light.brdf_params.shape[0]
@@ -123,7 +145,7 @@ class LocalReferences:
         a : (n, T) float64
             a(x) per texel, row-major (``n = (r1 - r0) (c1 - c0)``).
         B : (n, J, T) float64
-            b_j(x) per texel.
+            b_j(x) per texel; 0 for the references a texel does not see (:data:`SUPPORT`).
         """
         from ..geometry import render_points
 
@@ -152,13 +174,58 @@ class LocalReferences:
         _kernels.lerp_columns(np.ascontiguousarray(a_n), i, w, a)
         _kernels.lerp_columns(np.ascontiguousarray(B_n), i, w, B)
         n = nr * len(cols)
-        return a.reshape(n, T), B.reshape(n, J, T)
+        B = B.reshape(n, J, T)
+        if self.support > 0:
+            peak = self.gains * np.max(self.light.tile_specular, axis=1)
+            B[B.max(axis=2) < self.support * peak[None, :]] = 0.0
+        return a.reshape(n, T), B
 
     def blocks(self, rows_per_block: int) -> Iterator[tuple[int, int]]:
         """``(r0, r1)`` of consecutive blocks of rows covering the map."""
         ry = self.resolution[0]
         for r0 in range(0, ry, rows_per_block):
             yield r0, min(ry, r0 + rows_per_block)
+
+
+def leave_out_unobserved(
+    B: NDArray[np.float64], valid: NDArray[np.bool_], support: float = SUPPORT
+) -> NDArray[np.bool_]:
+    """Zero, in place, each texel's references whose highlight it only has in invalid frames.
+
+    A reference j whose largest b_j(x, t) over the texel's valid frames is below ``support``
+    times its largest over all frames peaks where the texel is clipped (or dark): its valid
+    frames see only its tails, and the fit, which drops the clipped frames (Eq. 14), could give
+    it any weight (measured: gold-polished with 225 frames got chrome at 2046, a specular
+    coefficient 26x too large). Such a reference is left out at that texel.
+
+    Parameters
+    ----------
+    B
+        ``(n, J, T)`` per-texel responses (:meth:`LocalReferences.rows`), changed in place.
+    valid
+        ``(n, T)`` the texels' valid frames.
+    support
+        The fraction (0: nothing is left out).
+
+    Returns
+    -------
+    ``(n, J)`` bool: the references left out.
+    """
+    if support <= 0:
+        return np.zeros(B.shape[:2], bool)
+    seen = np.max(np.where(valid[:, None, :], B, 0.0), axis=2)
+    out = seen < support * B.max(axis=2)
+    B[out] = 0.0
+    return out
+
+
+def specular_fractions(chart, tile_specular: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Each specular tile's specular share of its peak reading: ``Σs_j max b_j / (Σd_j +
+    Σs_j max b_j)`` (``tile_specular``: the model b_j of the tiles, ``(J, T)``)."""
+    sp = [split(t.brdf) for t in chart.specular]
+    sb = np.array([float(np.sum(x.s)) for x in sp]) * np.max(tile_specular, axis=1)
+    d = np.array([float(np.sum(x.d)) for x in sp])
+    return sb / np.maximum(d + sb, 1e-300)
 
 
 def measured_tile_responses(

@@ -308,13 +308,7 @@ def solve_pixels(
     sidx = np.ascontiguousarray(np.nonzero(smask)[1].astype(np.int64))
     gptr, gidx, fgptr, fgidx = _frame_groups(Bs, nb)
 
-    u = np.empty((P, k + 1))
-    best = np.empty(P, dtype=np.int64)
-    dcol = np.empty((P, 3))
-    scol = np.empty((P, 3))
-    res = np.empty(P)
-    yty = np.empty(P)
-    nvalid = np.empty(P, dtype=np.int64)
+    u, best, dcol, scol, res, yty, nvalid = _outputs(P, k)
     XT = np.ascontiguousarray(X.T)
     zero_sat = np.zeros((min(CHUNK, max(P, 1)), T), dtype=np.uint8)
     Rc_buf = np.empty((min(CHUNK, max(P, 1)), T, 3))
@@ -360,6 +354,20 @@ def solve_pixels(
             progress(p1 - p0)
 
     return _result(u, best, dcol, scol, res, yty, nvalid, nb, pix_shape, T)
+
+
+def _outputs(P: int, k: int) -> tuple[NDArray, ...]:
+    """The kernel's per-pixel outputs: u, best, dcol, scol, res, yty, nvalid."""
+    i64 = np.int64
+    return (
+        np.empty((P, k + 1)),
+        np.empty(P, dtype=i64),
+        np.empty((P, 3)),
+        np.empty((P, 3)),
+        np.empty(P),
+        np.empty(P),
+        np.empty(P, dtype=i64),
+    )
 
 
 def _result(u, best, dcol, scol, res, yty, nvalid, nb, pix_shape, T) -> SolveResult:
@@ -458,13 +466,7 @@ def solve_pixels_local(
     G = np.matmul(X, X.transpose(0, 2, 1))
     MF = np.ascontiguousarray(G[:, rows[:, :, None], rows[:, None, :]])
     Q = np.matmul(X, Rc)
-    u = np.empty((P, k + 1))
-    best = np.empty(P, dtype=np.int64)
-    dcol = np.empty((P, 3))
-    scol = np.empty((P, 3))
-    res = np.empty(P)
-    yty = np.empty(P)
-    nvalid = np.empty(P, dtype=np.int64)
+    u, best, dcol, scol, res, yty, nvalid = _outputs(P, k)
 
     def run(lo: int, hi: int) -> None:
         numba.set_num_threads(1)  # thread-local: one pixel per call, threads over pixels
