@@ -23,7 +23,6 @@ a 128-texel map move the demo's figures by < 0.01 %, docs/research/locality/esti
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -179,12 +178,6 @@ class LocalReferences:
             peak = self.gains * np.max(self.light.tile_specular, axis=1)
             B[B.max(axis=2) < self.support * peak[None, :]] = 0.0
         return a.reshape(n, T), B
-
-    def blocks(self, rows_per_block: int) -> Iterator[tuple[int, int]]:
-        """``(r0, r1)`` of consecutive blocks of rows covering the map."""
-        ry = self.resolution[0]
-        for r0 in range(0, ry, rows_per_block):
-            yield r0, min(ry, r0 + rows_per_block)
 
 
 def leave_out_unobserved(
