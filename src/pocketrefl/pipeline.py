@@ -215,7 +215,7 @@ def locality_key(samples) -> tuple[Any, ...]:
 
 
 def locality_setup(samples, chart: Chart, progress: bool):
-    """The :class:`~pocketrefl.reconstruct.locality.LocalReferences` of ``samples`` and a
+    """The :class:`~pocketrefl.reconstruct.locality.LocalReferences` of ``samples``' map and a
     report, or ``(None, report)`` where the estimate is unreliable (the paper's path then runs).
     """
     from .geometry import estimate_camera, estimate_light_path
@@ -265,18 +265,17 @@ def locality_setup(samples, chart: Chart, progress: bool):
             f"{GAIN_RANGE[0]}..{GAIN_RANGE[1]} allow ({bad})"
         )
     # a tile of a tiled run is a window of the whole map (pocketrefl.scale)
-    window = tuple(samples.extra.get("window", (0, 0)))
     full = tuple(samples.extra.get("map_resolution", samples.resolution))
-    refs = LocalReferences(camera, light, gains, full, chart)
-    return (refs, window), info
+    return LocalReferences(camera, light, gains, full, chart), info
 
 
-def _solve_local(local, cal: Calibrated, samples, nb, bar) -> SolveResult:
-    """:func:`solve_pixels_local` over blocks of rows, each against its texels' own a and B."""
+def _solve_local(refs, cal: Calibrated, samples, nb, bar) -> SolveResult:
+    """:func:`solve_pixels_local` over blocks of rows, each against its texels' own a and B
+    (``samples`` may be a window of the map: ``extra["window"]``, pocketrefl.scale)."""
     from .reconstruct.locality import leave_out_unobserved
     from .reconstruct.solve import solve_pixels_local
 
-    refs, (wr0, wc0) = local
+    wr0, wc0 = samples.extra.get("window", (0, 0))
     ry, rx = samples.resolution
     task = bar.add_task("reconstruct", total=ry * rx)
     rows_per_block = max(1, LOCAL_BLOCK // rx)
@@ -364,9 +363,7 @@ def reconstruct_samples(
                 if key not in chart_cache:
                     chart_cache[key] = locality_setup(samples, chart, progress)
                 local, locality = chart_cache[key]
-                if local is not None:  # this tile's window of the map
-                    local = (local[0], tuple(samples.extra.get("window", (0, 0))))
-    off_scale = None if local is None else local[0].light.exposure_ratio
+    off_scale = None if local is None else local.light.exposure_ratio
     with timings.stage("calibrate", P):
         d_lamb = np.asarray(chart.lambertian.brdf.diffuse, np.float32)
         if repair:  # r̄ · d_L straight from the fused kernel (bit for bit the product after)

@@ -65,28 +65,33 @@ ROBUST_TRIM = 0.25
 """Fraction of the sorted values dropped at each end by :func:`robust_mean`."""
 
 
-def robust_mean(values: NDArray[Any], trim: float = ROBUST_TRIM) -> NDArray[np.float32]:
+def robust_mean(
+    values: NDArray[Any], trim: float = ROBUST_TRIM, *, dtype: Any = np.float32
+) -> NDArray[Any]:
     """Per-channel trimmed mean: the mean of the central ``1 - 2 trim`` of the sorted values.
 
     Parameters
     ----------
     values
-        ``(N, C)`` samples (linear values).
+        ``(N, ...)`` samples (linear values), e.g. ``(N, C)``; the mean runs along axis 0.
     trim
         Fraction dropped at each end; 0.25 gives the interquartile mean (central 50 %).
+    dtype
+        The values are sorted in it and the float64 mean is returned in it (float32: the
+        sampler's; float64: the light fit's model of it, :mod:`pocketrefl.geometry.light`).
 
     Returns
     -------
-    ``(C,)`` float32; NaN if ``N == 0``.
+    ``values.shape[1:]`` of ``dtype``; NaN if ``N == 0``.
     """
-    v = np.sort(np.asarray(values, dtype=np.float32), axis=0)
+    v = np.sort(np.asarray(values, dtype=dtype), axis=0)
     n = v.shape[0]
     if n == 0:
-        return np.full(v.shape[1:], np.nan, dtype=np.float32)
+        return np.full(v.shape[1:], np.nan, dtype=dtype)
     k = int(np.floor(trim * n))
     if n - 2 * k < 1:
         k = (n - 1) // 2
-    return v[k : n - k].mean(axis=0, dtype=np.float64).astype(np.float32)
+    return v[k : n - k].mean(axis=0, dtype=np.float64).astype(dtype)
 
 
 @dataclass

@@ -48,7 +48,7 @@ from .._shared.errors import InputError
 from .._shared.progress import progress_bar
 from ..brdf.split import split
 from ..capture.geometry import tile_pixels
-from ..capture.sample import ROBUST_TRIM, TILE_INSET
+from ..capture.sample import TILE_INSET, robust_mean
 from . import _kernels
 from .camera import Camera
 from .render import QUADRATURE_NODES, SKIP_TOL, _rule, lobe_widths
@@ -66,18 +66,16 @@ SMOOTHNESS = 0.1
 _SMOOTH_SCALE = (20.0, 20.0, 0.02)  # mm, mm, rad: second differences of this size cost λ²
 _STEPS = (0.5, 0.5, 1e-3, 1.0)  # finite-difference steps of y, z (mm), yaw (rad), x_c (mm)
 _ROUGH_STEP = 0.02
-_GAIN_RANGE = (0.7, 1.4)
+GAIN_RANGE = (0.7, 1.4)
+"""A tile's model gain outside this range means the model does not describe it (a wrong chart
+file, a light path that is off): the fit is flagged, and so are the gains of the readings over
+the fitted model (:mod:`pocketrefl.reconstruct.locality`)."""
 _MAX_RESIDUAL_RMS = 2.0
 
 
-def _robust_mean_axis0(v: NDArray[np.float64], trim: float = ROBUST_TRIM) -> NDArray[np.float64]:
-    """Trimmed mean along axis 0 (the sampler's interquartile mean, :func:`robust_mean`)."""
-    v = np.sort(v, axis=0)
-    n = v.shape[0]
-    k = int(np.floor(trim * n))
-    if n - 2 * k < 1:
-        k = (n - 1) // 2
-    return v[k : n - k].mean(axis=0)
+def _robust_mean_axis0(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The sampler's interquartile mean along axis 0 (:func:`robust_mean`), in float64."""
+    return robust_mean(v, dtype=np.float64)
 
 
 def ends_from_path(
@@ -801,9 +799,9 @@ def estimate_light_path(
     if not resid_rms < _MAX_RESIDUAL_RMS:
         reasons.append(f"residual rms {resid_rms:.3g} above {_MAX_RESIDUAL_RMS}")
     bad_g = [n.name for n, g in zip(model.spec, gains, strict=True)
-             if not _GAIN_RANGE[0] <= g <= _GAIN_RANGE[1]]  # fmt: skip
+             if not GAIN_RANGE[0] <= g <= GAIN_RANGE[1]]  # fmt: skip
     if bad_g:
-        reasons.append(f"tile gains outside {_GAIN_RANGE}: {bad_g}")
+        reasons.append(f"tile gains outside {GAIN_RANGE}: {bad_g}")
     if rough_prior and np.any(np.abs(lm) > 4 * rough_prior):
         reasons.append(f"roughness corrections beyond 4 sigma ({np.abs(lm).max():.3g})")
     if np.isfinite(ends).all() and not (ends[:, :, 2].min() > camera.eye[2] * 0.2):

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from .._shared.errors import InputError
 from ..brdf.split import split
+from ..geometry import light as _light
 from . import _kernels
 
 __all__ = [
@@ -46,8 +47,9 @@ __all__ = [
 COLUMNS = 9
 
 #: Gains g_j outside this range mean the model does not describe tile j (a wrong chart file, a
-#: light path that is off): the caller falls back to the paper's references.
-GAIN_RANGE = (0.7, 1.4)
+#: light path that is off): the caller falls back to the paper's references. The light fit's
+#: own gate on its gains (:data:`pocketrefl.geometry.light.GAIN_RANGE`).
+GAIN_RANGE = _light.GAIN_RANGE
 
 #: A reference whose rendered peak at a texel is below this fraction of its peak on its own
 #: chart tile (the fitted model there, times its gain) is left out at that texel: its b_j(x) is

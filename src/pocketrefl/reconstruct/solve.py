@@ -121,6 +121,12 @@ def _bool_mask(x: ArrayLike | None, name: str, shape: tuple[int, ...]) -> NDArra
     return m
 
 
+def _check_n_colour(n_colour: object) -> int:
+    if isinstance(n_colour, bool) or not isinstance(n_colour, numbers.Integral) or n_colour < 1:
+        raise InputError("n_colour must be an integer >= 1", field="n_colour", value=n_colour)
+    return int(n_colour)
+
+
 def _check_neighbourhoods(neighbourhoods: ArrayLike, J: int) -> NDArray[np.int64]:
     N = np.asarray(neighbourhoods)
     if N.ndim == 1:
@@ -282,9 +288,7 @@ def solve_pixels(
     Rs = _bool_mask(R_sat, "R_sat", pix_shape + (T,))
     if Rs is not None:
         Rs = Rs.reshape(P, T)
-    if isinstance(n_colour, bool) or not isinstance(n_colour, numbers.Integral) or n_colour < 1:
-        raise InputError("n_colour must be an integer >= 1", field="n_colour", value=n_colour)
-    n_colour = int(n_colour)
+    n_colour = _check_n_colour(n_colour)
     if not isinstance(prune, bool | np.bool_):
         raise InputError("prune must be True or False", field="prune", value=prune)
     prune = bool(prune)
@@ -442,17 +446,15 @@ def solve_pixels_local(
     if Rr.shape != (P, T, 3):
         raise ShapeError("R", f"({P}, {T}, 3)", Rr.shape)
     Rs = _bool_mask(R_sat, "R_sat", (P, T))
-    if isinstance(n_colour, bool) or not isinstance(n_colour, numbers.Integral) or n_colour < 1:
-        raise InputError("n_colour must be an integer >= 1", field="n_colour", value=n_colour)
+    n_colour = _check_n_colour(n_colour)
     nb = _check_neighbourhoods(neighbourhoods, J)
     S, k = nb.shape
     rows = np.concatenate([np.zeros((S, 1), dtype=np.int64), nb + 1], axis=1)
     # no reference saturates: empty S_F and frame groups
     smask = np.zeros((S, T), dtype=np.uint8)
     sptr = np.zeros(S + 1, dtype=np.int64)
-    empty = np.zeros(0, dtype=np.int64)
-    gptr = np.zeros(1, dtype=np.int64)
-    fgptr = np.zeros(S + 1, dtype=np.int64)
+    sidx = np.zeros(0, dtype=np.int64)
+    gptr, gidx, fgptr, fgidx = _frame_groups(None, nb)
     sat = np.zeros((P, T), np.uint8) if Rs is None else np.ascontiguousarray(Rs).view(np.uint8)
     Rin = np.ascontiguousarray(Rr)
     if Rin.dtype not in (np.float32, np.float64):
@@ -473,8 +475,8 @@ def solve_pixels_local(
         for p in range(lo, hi):
             q = slice(p, p + 1)
             _kernels.solve_pixels_kernel(
-                np.ascontiguousarray(X[p].T), nb, MF[p], smask, sptr, empty, gptr, empty,
-                fgptr, empty, Rc[q], sat[q], Q[q], int(n_colour), bool(prune), u[q], best[q],
+                np.ascontiguousarray(X[p].T), nb, MF[p], smask, sptr, sidx, gptr, gidx,
+                fgptr, fgidx, Rc[q], sat[q], Q[q], n_colour, bool(prune), u[q], best[q],
                 dcol[q], scol[q], res[q], yty[q], nvalid[q],
             )  # fmt: skip
 

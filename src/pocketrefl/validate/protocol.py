@@ -98,6 +98,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # from the capture (pocketrefl.reconstruct.locality): the project's answer to locality
     "local": {"references": "local"},
 }
+#: The variants of every sweep case: the paper's method (the baseline) and the local one.
+SWEEP_VARIANTS = ("paper", "local")
 
 
 @dataclass
@@ -145,7 +147,7 @@ def plan(quick: bool = False, parts: Sequence[str] = PARTS) -> list[Case]:
         name = "sweep" if s == sweep else "sweep-" + "-".join(f"{k}{v}" for k, v in kw.items())
         if any(c.name == name for c in cases):
             return
-        cases.append(Case(name, part, s, mats, ["paper", "local"], label=label))
+        cases.append(Case(name, part, s, mats, list(SWEEP_VARIANTS), label=label))
 
     if {"locality", "robustness", "holdout", "designed"} & set(parts):
         add("sweep", "sweep baseline")
@@ -164,12 +166,10 @@ def plan(quick: bool = False, parts: Sequence[str] = PARTS) -> list[Case]:
         for n in (450, 225):
             add("robustness", f"{n} frames", frames=n)
     if "holdout" in parts:
-        cases.append(
-            Case("holdout", "holdout", sweep, mats, ["paper", "local"], "holdout", "hold-out chart")
-        )
+        v, label = list(SWEEP_VARIANTS), "hold-out chart"
+        cases.append(Case("holdout", "holdout", sweep, mats, v, "holdout", label))
     if "designed" in parts:
-        label = "chart designed at 5 %"
-        v = ["paper", "local"]
+        v, label = list(SWEEP_VARIANTS), "chart designed at 5 %"
         cases.append(Case("designed", "designed", sweep, mats, v, "designed", label))
     return cases
 
