@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from ._shared.cli import clipped_option
 from ._shared.cli import friendly as _friendly
 from ._shared.progress import console
 from .scale._cli import scale_kwargs, scale_options
@@ -42,10 +43,17 @@ def main() -> None:
     help="'local': the chart's references rendered at every texel with the camera and light "
     "estimated from the capture; 'chart': the paper's DTW-aligned tile responses.",
 )
+@clipped_option("bound")
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @_friendly
 def demo(
-    out: Path, seed: int, quick: bool, resolution: int | None, references: str, no_progress: bool
+    out: Path,
+    seed: int,
+    quick: bool,
+    resolution: int | None,
+    references: str,
+    clipped: str,
+    no_progress: bool,
 ) -> None:
     """Simulate a capture of materials not on the chart, reconstruct it, report the error."""
     from .demo import run_demo
@@ -56,6 +64,7 @@ def demo(
         quick=quick,
         resolution=resolution,
         references=references,
+        clipped=clipped,
         progress=not no_progress,
     )
 
@@ -151,11 +160,22 @@ def simulate(out, width, height, frames, seed, target, materials, chart, video, 
     "capture (more accurate under a local light and view; falls back to 'chart' where the "
     "estimate is unreliable).",
 )
+@clipped_option("drop")
 @scale_options
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @_friendly
 def reconstruct(
-    capture, out, resolution, k, no_align, no_repair, search, references, no_progress, **scale
+    capture,
+    out,
+    resolution,
+    k,
+    no_align,
+    no_repair,
+    search,
+    references,
+    clipped,
+    no_progress,
+    **scale,
 ):
     """Reconstruct an SVBRDF from a capture folder (capture.json, formats.md) or a video
     (the chart and the target found from their markers; docs/capture.md)."""
@@ -170,6 +190,7 @@ def reconstruct(
         repair=not no_repair,
         search=search,
         references=references,
+        clipped=clipped,
         progress=not no_progress,
         **scale_kwargs(**scale),
     )

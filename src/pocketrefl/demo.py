@@ -54,12 +54,15 @@ def run_demo(
     progress: bool = True,
     capture_size: tuple[int, int, int] | None = None,
     references: str = "local",
+    clipped: str = "bound",
 ) -> dict:
     """Run the whole demo and return its summary (also written to ``out/summary.json``).
 
     ``references``: ``"local"`` (default; the chart's references rendered at every texel with
     the camera and light path estimated from the capture) or ``"chart"`` (the paper's
     DTW-aligned tile responses); see :func:`pocketrefl.pipeline.reconstruct_samples`.
+    ``clipped``: ``"bound"`` (default; clipped samples are lower bounds on the fit) or
+    ``"drop"`` (left out, the paper); see :func:`pocketrefl.pipeline.reconstruct`.
 
     ``capture_size`` = (width, height, frames) overrides the capture's size (default
     1280 × 720 × 900, or 640 × 360 × 450 with ``quick``); the tests use a tiny one.
@@ -93,10 +96,18 @@ def run_demo(
             materials=mats,
             progress=progress,
         )
-    console.print(f"[bold]2/3 reconstruct[/] at {res}x{res} texels, {references} references")
+    console.print(
+        f"[bold]2/3 reconstruct[/] at {res}x{res} texels, {references} references, "
+        f"clipped samples: {clipped}"
+    )
     t0 = time.perf_counter()
     result = reconstruct(
-        cap, out / "svbrdf", resolution=res, references=references, progress=progress
+        cap,
+        out / "svbrdf",
+        resolution=res,
+        references=references,
+        clipped=clipped,
+        progress=progress,
     )
     ran = result.diagnostics.get("references", "chart")
     timings.stages["reconstruct"] = time.perf_counter() - t0
@@ -173,6 +184,7 @@ def run_demo(
         "resolution": res,
         "reference": result.reference,
         "references": ran,
+        "clipped": clipped,
         "timings": {"demo": timings.as_dict(), "reconstruct": result.timings.as_dict()},
     }
     write_json_atomic(out / "summary.json", summary)

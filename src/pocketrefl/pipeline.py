@@ -30,7 +30,7 @@ from .capture.autodetect import capture_files, resolve_capture
 from .capture.sample import sample_capture
 from .chart import Chart, load_chart
 from .reconstruct.neighbourhoods import candidate_neighbourhoods
-from .reconstruct.solve import SolveResult, solve_pixels
+from .reconstruct.solve import CLIPPED_MODES, SolveResult, solve_pixels
 from .scale.run import TileParams, choose_tile_size, solve_tiled
 from .svbrdf import SVBRDF, save
 
@@ -155,7 +155,7 @@ def _align_chunked(ref, match, calibrated, flags, band, bar, label):
     return AlignResult(warped=warped, flags=out_flags, positions=pos, cost=cost, relaxed=relaxed)
 
 
-def _solve_chunked(a, B, R, B_sat, R_sat, nb, bar) -> SolveResult:
+def _solve_chunked(a, B, R, B_sat, R_sat, nb, bar, clipped="drop") -> SolveResult:
     """:func:`solve_pixels` over all pixels at once, with a progress bar over its chunks (one
     call: its chunk buffer and chart-side Gram matrices are made once, and no result is
     concatenated; bit for bit the same as calls over slices)."""
@@ -167,6 +167,7 @@ def _solve_chunked(a, B, R, B_sat, R_sat, nb, bar) -> SolveResult:
         B_sat=B_sat,
         R_sat=R_sat,
         neighbourhoods=nb,
+        clipped=clipped,
         progress=lambda k: bar.update(task, advance=k),
     )
 
@@ -269,7 +270,7 @@ def locality_setup(samples, chart: Chart, progress: bool):
     return LocalReferences(camera, light, gains, full, chart), info
 
 
-def _solve_local(refs, cal: Calibrated, samples, nb, bar) -> SolveResult:
+def _solve_local(refs, cal: Calibrated, samples, nb, bar, clipped="drop") -> SolveResult:
     """:func:`solve_pixels_local` over blocks of rows, each against its texels' own a and B
     (``samples`` may be a window of the map: ``extra["window"]``, pocketrefl.scale)."""
     from .reconstruct.locality import leave_out_unobserved
@@ -286,7 +287,14 @@ def _solve_local(refs, cal: Calibrated, samples, nb, bar) -> SolveResult:
         sl = slice(r0 * rx, r1 * rx)
         leave_out_unobserved(B, cal.target_valid[sl], refs.support)
         parts.append(
-            solve_pixels_local(a, B, cal.target[sl], R_sat=~cal.target_valid[sl], neighbourhoods=nb)
+            solve_pixels_local(
+                a,
+                B,
+                cal.target[sl],
+                R_sat=~cal.target_valid[sl],
+                neighbourhoods=nb,
+                clipped=clipped,
+            )
         )
         del a, B
         bar.update(task, advance=(r1 - r0) * rx)
@@ -310,6 +318,7 @@ def reconstruct_samples(
     band: int | None = None,
     search: str = "grid",
     references: str = "chart",
+    clipped: str = "drop",
     timings: Timings | None = None,
     progress: bool = True,
     overwrite_samples: bool = False,
@@ -350,6 +359,10 @@ def reconstruct_samples(
     if references not in REFERENCE_METHODS:
         raise InputError(
             f"unknown references {references!r}", hint=f"Valid: {', '.join(REFERENCE_METHODS)}"
+        )
+    if clipped not in CLIPPED_MODES:
+        raise InputError(
+            f"unknown clipped mode {clipped!r}", hint=f"Valid: {', '.join(CLIPPED_MODES)}"
         )
     timings = timings or Timings()
     P = samples.target.shape[0]
@@ -439,9 +452,11 @@ def reconstruct_samples(
         with timings.stage("reconstruct", P):
             if local is None:
                 B0 = np.where(B_sat, 0.0, B)
-                sol = _solve_chunked(a, B0, target_al.warped, B_sat, target_al.flags, nb, bar)
+                sol = _solve_chunked(
+                    a, B0, target_al.warped, B_sat, target_al.flags, nb, bar, clipped
+                )
             else:
-                sol = _solve_local(local, cal, samples, nb, bar)
+                sol = _solve_local(local, cal, samples, nb, bar, clipped)
     diag = {
         "references": "chart" if local is None else "local",
         "locality": locality,
@@ -474,6 +489,7 @@ def reconstruct(
     band: int | None = None,
     search: str = "grid",
     references: str = "chart",
+    clipped: str = "drop",
     progress: bool = True,
     extra_files=None,
     tile_size: int | None = None,
@@ -513,6 +529,11 @@ def reconstruct(
         path estimated from the capture; falls back to ``"chart"`` where the estimate is
         unreliable): see :func:`reconstruct_samples`. The SVBRDF's ``method.references``
         says which ran, and ``method.locality`` holds the estimate's report.
+    clipped
+        What the fit does with a texel's clipped samples: ``"drop"`` (default; the paper:
+        left out) or ``"bound"`` (their recorded values are lower bounds on the model, which
+        holds a clipped highlight at least at the clip level):
+        :func:`~pocketrefl.reconstruct.solve.solve_pixels`. Saved as ``method.clipped``.
     tile_size, workers, scheduler, resume
         Tiled run (:mod:`pocketrefl.scale`, docs/scale.md; the maps are bit for bit those of
         the in-memory run): tiles of ``tile_size`` texels (a multiple of 8); default: tiles of
@@ -544,7 +565,7 @@ def reconstruct(
         cap = resolve_capture(capture, out, progress=progress)  # a video; corners from markers
         chart = load_chart(cap.chart_spec)
     tile = None if normals else choose_tile_size(cap, resolution, tile_size, workers, scheduler)
-    params = TileParams(k, n_candidates, align, repair, seed, band, search, references)
+    params = TileParams(k, n_candidates, align, repair, seed, band, search, references, clipped)
     work = None
     if tile is None:
         with timings.stage("sample"):
@@ -603,6 +624,7 @@ def reconstruct(
                 "repair": repair,
                 "search": search if align and diag.get("references") != "local" else None,
                 "references": diag.get("references", "chart"),
+                "clipped": clipped,
                 **({"locality": _json_ready(diag["locality"])} if diag.get("locality") else {}),
                 "reference": diag["reference"],
                 "n_neighbourhoods": diag["n_neighbourhoods"],

@@ -27,6 +27,8 @@ def test_demo_writes_everything_and_ends_with_the_summary_line(tmp_path, capsys)
     assert summary["references"] in ("local", "chart")
     method = json.loads((out / "svbrdf" / "svbrdf.json").read_text())["method"]
     assert method["references"] == summary["references"] and "locality" in method
+    # and fits clipped samples as lower bounds
+    assert summary["clipped"] == method["clipped"] == "bound"
     # the target's materials are not on the chart (the demo's promise)
     chart = json.loads((out / "capture" / "chart.json").read_text())
     names = set(summary["materials"])

@@ -31,3 +31,23 @@ def in_memory(scale_capture: Path):
     from pocketrefl.pipeline import reconstruct
 
     return reconstruct(scale_capture, None, resolution=RES, progress=False)
+
+
+#: Clipped highlights: two polished metals among dimmer materials, so the auto-exposure lets
+#: their highlights clip (in :data:`SIM`'s capture nothing clips).
+CLIPPED_MATERIALS = (
+    "blue-rubber", "colonial-maple-223", "silver-polished", "white-paint", "blue-acrylic",
+    "gold-polished", "yellow-phenolic", "brass", "green-fabric",
+)  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def clipped_capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """:data:`SIM`'s capture of a 3 x 3 grid of :data:`CLIPPED_MATERIALS`."""
+    from pocketrefl.brdf import get_material
+    from pocketrefl.simulate import simulate_capture
+    from pocketrefl.simulate.targets import grid_target
+
+    target = grid_target([get_material(n) for n in CLIPPED_MATERIALS], 3, 3, size_mm=(100, 100))
+    folder = tmp_path_factory.mktemp("clipped") / "capture"
+    return simulate_capture(folder, progress=False, target=target, **SIM)

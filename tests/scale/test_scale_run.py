@@ -59,6 +59,24 @@ def test_full_search_tiles_too(scale_capture):
     assert_same_maps(a, b)
 
 
+def test_bounded_fit_tiles_too(clipped_capture, tmp_path):
+    small = (17, 21)
+    drop = reconstruct(clipped_capture, None, resolution=small, progress=False)
+    a = reconstruct(clipped_capture, None, resolution=small, clipped="bound", progress=False)
+    out = tmp_path / "svbrdf"
+    b = reconstruct(
+        clipped_capture, out, resolution=small, clipped="bound", tile_size=8, progress=False
+    )
+    assert_same_maps(a, b)
+    assert _method(out)["clipped"] == "bound"
+    # the bounds change the texels with clipped samples, and only those
+    clipped = drop.svbrdf.extra_maps["dropped"] > 0
+    changed = np.any(drop.svbrdf.specular != a.svbrdf.specular, axis=-1)
+    assert clipped.sum() >= 20
+    assert changed.sum() >= clipped.sum() // 2
+    assert not changed[~clipped].any()
+
+
 def test_dask_local_cluster_equals_local(res, scale_capture, in_memory, tmp_path, monkeypatch):
     monkeypatch.setattr(run, "LOCAL_PROCESSES", False)  # 2 in-process workers: quick to start
     r = reconstruct(

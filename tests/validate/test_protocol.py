@@ -108,7 +108,7 @@ def test_quick_validation_writes_its_json_and_pictures(tmp_path):
     assert res == json.loads((out / "validation.json").read_text())
     assert 0 < res["average"] <= res["worst"]
     quick = res["cases"]["quick"]["variants"]
-    assert set(quick) == {"paper", "no DTW", "local"}
+    assert set(quick) == {"paper", "no DTW", "local", "local+bound"}
     mats = quick["paper"]["materials"]
     assert len(mats) == len(plan(True)[0].materials)
     # the chart cannot do better than its span: no material beats its floor

@@ -5,12 +5,13 @@ from __future__ import annotations
 import functools
 import sys
 
+import click
 from rich.markup import escape
 
 from .errors import PocketreflError
 from .progress import console
 
-__all__ = ["friendly"]
+__all__ = ["clipped_option", "friendly"]
 
 
 def friendly(fn):
@@ -38,3 +39,17 @@ def friendly(fn):
             sys.exit(130)
 
     return wrapper
+
+
+def clipped_option(default: str):
+    """The ``--clipped drop|bound`` option of the commands that reconstruct (``default`` first
+    in the choices): :func:`pocketrefl.pipeline.reconstruct`'s ``clipped``."""
+    other = "bound" if default == "drop" else "drop"
+    return click.option(
+        "--clipped",
+        type=click.Choice([default, other]),
+        default=default,
+        show_default=True,
+        help="'drop': clipped samples are left out of the fit (the paper); 'bound': their "
+        "recorded values are lower bounds on the fit (better on clipped highlights).",
+    )

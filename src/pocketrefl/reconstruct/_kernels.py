@@ -37,6 +37,19 @@ BLOCK = 32
 # diagonal (its rounding error is then below ~1e-8 of y.y), and lowered by PRUNE_MARGIN * y.y.
 PRUNE_PIVOT = 1e-6
 PRUNE_MARGIN = 1e-6
+# Most active-set iterations of the bounded fit of clipped components (``_bounded_fit``).
+BOUND_ITERATIONS = 12
+# Weight of the squared overshoot of the model above a clipped component's bound, against 1
+# for its shortfall below: a weak prior that a highlight is not far above the clip level. It
+# makes the minimiser unique (a lobe seen only in clipped frames would otherwise grow without
+# limit at no cost) and keeps a chart lobe too peaked for a long clipped run from overshooting
+# it many times over. Measured: 1e-6 let such fits blow up (synthetic sharp highlights, model
+# error 5x the paper's); 1e-2 pulled the validation's clipped metals back down (copper 43 ->
+# 59 %, aluminium 186 -> 256 % observed); 1e-3 did neither (tests/reconstruct/test_bounds.py).
+BOUND_OVERSHOOT = 1e-3
+# A flagged sample's channels within this fraction of its brightest are taken as clipped too
+# (lower bounds); the dimmer ones as measurements (``clipped_values``).
+CLIP_NEAR = 0.75
 
 
 @njit
@@ -109,6 +122,19 @@ def ls_lower_bound(G, h, yty, L, v):
         v[a] = acc / L[a, a]
         vv += v[a] * v[a]
     return max(yty - vv - PRUNE_MARGIN * yty, 0.0)
+
+
+@njit
+def gram_residual(G, h, yty, x, n):
+    """yty - 2 h.x + x.G x (clipped at 0): the squared residual of x in Gram form."""
+    res = yty
+    for i in range(n):
+        if x[i] != 0.0:
+            gx = 0.0
+            for j in range(n):
+                gx += G[i, j] * x[j]
+            res -= x[i] * (2.0 * h[i] - gx)
+    return max(res, 0.0)
 
 
 @njit
@@ -226,15 +252,7 @@ def nnls_gram_core(G, h, yty, x, L, z, w, sd, flags, pidx):
                 if x[i] != 0.0:
                     acc -= G[j, i] * x[i]
             w[j] = acc
-    # residual: yty - 2 h.x + x.G x
-    res = yty
-    for i in range(n):
-        if x[i] != 0.0:
-            gx = 0.0
-            for j in range(n):
-                gx += G[i, j] * x[j]
-            res -= x[i] * (2.0 * h[i] - gx)
-    return max(res, 0.0)
+    return gram_residual(G, h, yty, x, n)
 
 
 @pjit
@@ -382,6 +400,154 @@ def prepare_chunk(Rin, sat, Rc):
 
 
 @pjit
+def clipped_values(Rin, sat, out, kind):
+    """What the flagged components say, for ``clipped="bound"``: ``out`` / ``kind`` (P, T, 3).
+
+    A flagged (p, t) is clipped in its brightest channel, and in every channel within
+    CLIP_NEAR of it (calibrated by the grey diffuse standard, the channels' clip levels are
+    close: 0.84-1 of the brightest on the validation's clipped white metals): those are lower
+    bounds (``kind`` 1; a clipped reading is at most the true one, and so is a bilinear tap or
+    a warped average, Eq. 10, that mixes in clipped samples). The dimmer channels were not
+    clipped: they are measurements (``kind`` 2; as one-sided bounds their noise would bias the
+    fit up). ``out`` holds the recorded value; ``kind`` 0 (nothing) where the sample is not
+    flagged, not finite, or its brightest channel is not > 0 (an invalid frame).
+    """
+    P = Rin.shape[0]
+    T = Rin.shape[1]
+    for p in prange(P):
+        for t in range(T):
+            top = -np.inf
+            for c in range(3):
+                out[p, t, c] = 0.0
+                kind[p, t, c] = 0
+                x = np.float64(Rin[p, t, c])
+                if x > top:  # NaN never
+                    top = x
+            if sat[p, t] == 0 or not (np.isfinite(top) and top > 0.0):
+                continue
+            for c in range(3):
+                x = np.float64(Rin[p, t, c])
+                if np.isfinite(x):
+                    out[p, t, c] = x
+                    kind[p, t, c] = 1 if x >= CLIP_NEAR * top else 2
+
+
+@njit
+def _hinge(XT, rows, u, dcol, scol, Yc, Yk, f_mask, satlist, nsat, act, n):
+    """Terms of the objective at the pixel's flagged components, for the model of u.
+
+    Model of component (t, c): ``dcol[c] u_0 a_t + scol[c] sum_i u_i b_(rows[i], t)``.
+    Sets ``act[a * 3 + c]``: 0 nothing (``Yk`` 0, or t in S_F: ``f_mask``); for a bound
+    (``Yk`` 1) 1 where the model is below it (term ``(y - m)^2``), 2 at or above it (term
+    ``BOUND_OVERSHOOT (m - y)^2``); 3 for a measurement (``Yk`` 2, term ``(y - m)^2``).
+    Returns the sum of the terms and whether ``act`` changed.
+    """
+    total = 0.0
+    changed = False
+    for a in range(nsat):
+        t = satlist[a]
+        skip = f_mask[t] != 0
+        xt = XT[t]
+        A = u[0] * xt[0]
+        S = 0.0
+        for i in range(1, n):
+            S += u[i] * xt[rows[i]]
+        for c in range(3):
+            y = Yc[t, c]
+            code = 0
+            if not skip and Yk[t, c] != 0:
+                d = y - (dcol[c] * A + scol[c] * S)
+                if Yk[t, c] == 2:
+                    total += d * d
+                    code = 3
+                elif d > 0.0:
+                    total += d * d
+                    code = 1
+                else:
+                    total += BOUND_OVERSHOOT * d * d
+                    code = 2
+            if act[a * 3 + c] != code:
+                changed = True
+                act[a * 3 + c] = code
+    return total, changed
+
+
+@njit
+def _bounded_system(G0, h0, XT, rows, dcol, scol, Yc, satlist, nsat, act, n, G, h):
+    """G0, h0 plus the rows of the flagged components, weighted by ``act`` (:func:`_hinge`:
+    1 below a bound or a measurement, BOUND_OVERSHOOT above a bound; a bound is an
+    observation at its value); returns their weighted y.y."""
+    for i in range(n):
+        h[i] = h0[i]
+        for j in range(n):
+            G[i, j] = G0[i, j]
+    yy = 0.0
+    for a in range(nsat):
+        al = 0.0
+        be = 0.0
+        ga = 0.0
+        hd = 0.0
+        hs = 0.0
+        for c in range(3):
+            code = act[a * 3 + c]
+            if code != 0:
+                wt = BOUND_OVERSHOOT if code == 2 else 1.0
+                y = Yc[satlist[a], c]
+                al += wt * dcol[c] * dcol[c]
+                be += wt * dcol[c] * scol[c]
+                ga += wt * scol[c] * scol[c]
+                hd += wt * dcol[c] * y
+                hs += wt * scol[c] * y
+                yy += wt * y * y
+        if al == 0.0 and ga == 0.0:
+            continue
+        xt = XT[satlist[a]]
+        x0 = xt[0]
+        G[0, 0] += al * x0 * x0
+        h[0] += hd * x0
+        for i in range(1, n):
+            xi = xt[rows[i]]
+            G[i, 0] += be * xi * x0
+            G[0, i] = G[i, 0]
+            h[i] += hs * xi
+            for j in range(1, i + 1):
+                G[i, j] += ga * xi * xt[rows[j]]
+                G[j, i] = G[i, j]
+    return yy
+
+
+@njit
+def _bounded_fit(
+    G0, h0, yty0, res0, XT, rows, dcol, scol, Yc, Yk, f_mask, satlist, nsat, act, n,
+    x, xb, G, h, L, z, w, sd, flags, pidx,
+):  # fmt: skip
+    """Minimise the bounded objective of one candidate (``solve_pixels_kernel``, Notes).
+
+    ``x`` holds the unbounded NNLS solution on entry (objective ``res0`` over the valid set)
+    and the best solution found on exit; returns its objective (valid residual + the bound
+    terms of :func:`_hinge`). A pixel whose flagged components carry no bound keeps ``x``.
+    """
+    for a in range(3 * nsat):
+        act[a] = 0
+    short, changed = _hinge(XT, rows, x, dcol, scol, Yc, Yk, f_mask, satlist, nsat, act, n)
+    if not changed:
+        return res0  # no component carries a bound
+    best = res0 + short
+    for _ in range(BOUND_ITERATIONS):
+        yy = _bounded_system(G0, h0, XT, rows, dcol, scol, Yc, satlist, nsat, act, n, G, h)
+        nnls_gram_core(G, h, yty0 + yy, xb, L, z, w, sd, flags, pidx)
+        short, changed = _hinge(XT, rows, xb, dcol, scol, Yc, Yk, f_mask, satlist, nsat, act, n)
+        obj = gram_residual(G0, h0, yty0, xb, n) + short
+        if obj < best:
+            best = obj
+            for i in range(n):
+                x[i] = xb[i]
+        if not changed:
+            break
+    return best
+
+
+@pjit
 def solve_pixels_kernel(
     XT,
     members,
@@ -398,6 +564,9 @@ def solve_pixels_kernel(
     Q,
     n_colour,
     prune,
+    Yc,
+    Yk,
+    bounded,
     out_u,
     out_nb,
     out_dcol,
@@ -425,6 +594,11 @@ def solve_pixels_kernel(
     n_colour : int, samples averaged for the colour estimate (Eq. 15).
     prune : bool, skip the NNLS of candidates whose lower bound (:func:`ls_lower_bound`) shows
         they cannot win (the result is the same; False solves every candidate).
+    Yc, Yk : (P, T, 3) float64 / uint8, the recorded values at the pixel's flagged components
+        and what they are (:func:`clipped_values`: 1 lower bound, 2 measurement, 0 nothing);
+        only read if ``bounded``.
+    bounded : bool, fit the flagged components as lower bounds (squared shortfall added to the
+        objective; see Notes) instead of dropping them.
     out_u : (P, k+1) float64, out: ``[u_0, u_1..u_k]`` of the best neighbourhood.
     out_nb : (P,) int64, out: best neighbourhood (-1 if the pixel has no valid component).
     out_dcol, out_scol : (P, 3) float64, out: unit colours d0, s0.
@@ -450,6 +624,18 @@ def solve_pixels_kernel(
     nor tie. The winner is the one the sequential loop over all candidates keeps (least score,
     ties to the earlier candidate), so the outputs are the same bit for bit; on the full-frame
     capture about 5 of the 21 candidates are solved per pixel.
+
+    Bounds (``bounded``): a clipped sample says the true value is at least the recorded one.
+    Each candidate's objective becomes ``||r_V - X_V u||^2 + sum_(t, c) rho(y_tc - m_tc)``
+    over the valid set V and the pixel's flagged components that carry something (frames in
+    S_F excepted), m the model, ``rho(d) = d^2`` for a measurement and, for a bound, for
+    d > 0 (below it), ``BOUND_OVERSHOOT d^2`` else; convex, minimised over u >= 0 by an
+    active-set (semismooth Newton) iteration: every bound joins the system as an observation
+    at the bound, weighted by the side its model is on, the NNLS is solved again, until the
+    sides repeat (at most BOUND_ITERATIONS; the best objective seen is kept). The score is the
+    objective over nv.
+    The unconstrained lower bound of the valid part still bounds it from below, so pruning
+    stays exact.
     """
     P = R.shape[0]
     T = R.shape[1]
@@ -488,6 +674,10 @@ def solve_pixels_kernel(
         rows = np.empty(n, dtype=np.int64)
         dcol = np.empty(3)
         scol = np.empty(3)
+        act = np.zeros(3 * T, dtype=np.uint8)
+        Gb = np.empty((n, n))
+        hb = np.empty(n)
+        xb = np.empty(n)
         for p in range(blk * BLOCK, min(P, (blk + 1) * BLOCK)):
             r = R[p]
             sat = Rsat[p]
@@ -651,6 +841,14 @@ def solve_pixels_kernel(
                 if nv <= 0:
                     continue
                 res = nnls_gram_core(Gs[f], hs[f], ytys[f], x, L, z, w, sd, flags, pidx)
+                if bounded and nsat > 0:
+                    rows[0] = 0  # this candidate's columns (phase A left the last one's)
+                    for i in range(k):
+                        rows[i + 1] = members[f, i] + 1
+                    res = _bounded_fit(
+                        Gs[f], hs[f], ytys[f], res, XT, rows, dcol, scol, Yc[p], Yk[p], smask[f],
+                        satlist, nsat, act, n, x, xb, Gb, hb, L, z, w, sd, flags, pidx,
+                    )  # fmt: skip
                 score = res / nv
                 if score < best_score or (score == best_score and f < best_f):
                     best_score = score

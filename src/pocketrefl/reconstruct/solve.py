@@ -127,6 +127,24 @@ def _check_n_colour(n_colour: object) -> int:
     return int(n_colour)
 
 
+#: What the fit does with a pixel's flagged (clipped or invalid) components: ``"drop"`` leaves
+#: them out (the paper), ``"bound"`` keeps the recorded value of a clipped one as a lower bound
+#: on the model (:func:`solve_pixels`, Notes).
+CLIPPED_MODES = ("drop", "bound")
+
+
+def _check_clipped(clipped: object) -> bool:
+    """True for ``"bound"``; an InputError for anything but :data:`CLIPPED_MODES`."""
+    if clipped not in CLIPPED_MODES:
+        raise InputError(
+            f"clipped must be one of {', '.join(CLIPPED_MODES)}",
+            field="clipped",
+            value=clipped,
+            hint='"drop" (the paper) or "bound" (clipped samples as lower bounds)',
+        )
+    return clipped == "bound"
+
+
 def _check_neighbourhoods(neighbourhoods: ArrayLike, J: int) -> NDArray[np.int64]:
     N = np.asarray(neighbourhoods)
     if N.ndim == 1:
@@ -210,6 +228,7 @@ def solve_pixels(
     neighbourhoods: ArrayLike,
     n_colour: int = 10,
     prune: bool = True,
+    clipped: str = "drop",
     progress: Callable[[int], None] | None = None,
 ) -> SolveResult:
     """Reconstruct d, s and the local lobe weights of every pixel (Eqs. 14-16, Ren et al. 2011).
@@ -239,6 +258,12 @@ def solve_pixels(
         Skip the NNLS of the candidates that a lower bound (their unconstrained least-squares
         residual) shows cannot win. The result is the same bit for bit; False solves every
         candidate, as the paper describes (a check, and a baseline for the benchmarks).
+    clipped : {"drop", "bound"}, default "drop"
+        The pixel's flagged components (``R_sat``): ``"drop"`` leaves them out of the fit (the
+        paper); ``"bound"`` reads the values ``R`` holds there: a clipped channel's as a lower
+        bound on the model (a clipped sample is at most the true one), the others' as
+        measurements (Notes). Pixels without flagged components get the same result either
+        way.
     progress : callable, optional
         Called with the number of pixels finished after each chunk of :data:`CHUNK` pixels
         (the calls sum to the pixel count). One call over all pixels equals, bit for bit, calls
@@ -264,6 +289,21 @@ def solve_pixels(
     stacked channels. Neighbourhoods are ranked by the mean squared residual per valid
     component (identical to ranking by ``||residual||^2`` when no reference is saturated);
     ties go to the earlier neighbourhood.
+
+    Bounds (``clipped="bound"``): at every flagged t with a finite brightest channel > 0,
+    that channel and every channel within 0.75 of it (``_kernels.CLIP_NEAR``; calibrated by
+    the grey standard, the channels clip at nearly the same level) are taken as clipped, their
+    recorded values y_tc as lower bounds; the dimmer channels as measurements (as one-sided
+    bounds their noise would bias the fit up). For each neighbourhood F the objective is
+    ``||r_V - X_V u||^2 + sum rho(y_tc - m_tc(u))`` over those components, t outside S_F, m
+    the model of Eq. 16, ``rho(d) = d^2`` for a measurement and below a bound (d > 0), and
+    ``1e-3 d^2`` above a bound (``_kernels.BOUND_OVERSHOOT``: a weak prior against
+    overshooting; without it a lobe seen only in clipped frames could grow without limit at no
+    cost). It is convex and is minimised over u >= 0 by an active-set iteration (every bound
+    joins the fit as an observation at the bound, weighted by the side its model is on, until
+    the sides repeat). It ranks the neighbourhoods (over nv, as above) and is the reported
+    residual. A polished metal's clipped highlight then holds the lobe at least at the clip
+    level over the whole clipped run, where dropping it leaves only the tails to fit.
     """
     aa = np.asarray(a, dtype=np.float64)
     if aa.ndim != 1 or aa.shape[0] < 1:
@@ -292,6 +332,7 @@ def solve_pixels(
     if not isinstance(prune, bool | np.bool_):
         raise InputError("prune must be True or False", field="prune", value=prune)
     prune = bool(prune)
+    bounded = _check_clipped(clipped)
     nb = _check_neighbourhoods(neighbourhoods, J)
     S, k = nb.shape
 
@@ -316,6 +357,8 @@ def solve_pixels(
     XT = np.ascontiguousarray(X.T)
     zero_sat = np.zeros((min(CHUNK, max(P, 1)), T), dtype=np.uint8)
     Rc_buf = np.empty((min(CHUNK, max(P, 1)), T, 3))
+    Yc_buf = np.empty((min(CHUNK, max(P, 1)) if bounded else 0, T, 3))
+    Yk_buf = np.empty(Yc_buf.shape, np.uint8)
     for p0 in range(0, P, CHUNK):
         p1 = min(P, p0 + CHUNK)
         Rin = np.ascontiguousarray(Rr[p0:p1])
@@ -330,6 +373,9 @@ def solve_pixels(
             _nonfinite(Rin, sat.view(bool), "R", "R_sat", offset=p0)
         # one GEMM for the projections [a, b_1..b_J]^T r_c of all pixels and channels
         Q = np.matmul(X, Rc)
+        Yc, Yk = Yc_buf[: p1 - p0], Yk_buf[: p1 - p0]
+        if bounded:
+            _kernels.clipped_values(Rin, sat, Yc, Yk)
         _kernels.solve_pixels_kernel(
             XT,
             nb,
@@ -346,6 +392,9 @@ def solve_pixels(
             Q,
             n_colour,
             prune,
+            Yc,
+            Yk,
+            bounded,
             u[p0:p1],
             best[p0:p1],
             dcol[p0:p1],
@@ -414,6 +463,7 @@ def solve_pixels_local(
     neighbourhoods: ArrayLike,
     n_colour: int = 10,
     prune: bool = True,
+    clipped: str = "drop",
 ) -> SolveResult:
     """:func:`solve_pixels` with responses of their own for every pixel (locality-aware).
 
@@ -429,7 +479,7 @@ def solve_pixels_local(
         Each pixel's normalized diffuse response.
     B : array_like, shape (P, J, T)
         Each pixel's normalized specular responses of the J references.
-    R, R_sat, neighbourhoods, n_colour, prune
+    R, R_sat, neighbourhoods, n_colour, prune, clipped
         As :func:`solve_pixels`, with ``R`` of shape ``(P, T, 3)``.
     """
     aa = np.asarray(a, dtype=np.float64)
@@ -447,6 +497,7 @@ def solve_pixels_local(
         raise ShapeError("R", f"({P}, {T}, 3)", Rr.shape)
     Rs = _bool_mask(R_sat, "R_sat", (P, T))
     n_colour = _check_n_colour(n_colour)
+    bounded = _check_clipped(clipped)
     nb = _check_neighbourhoods(neighbourhoods, J)
     S, k = nb.shape
     rows = np.concatenate([np.zeros((S, 1), dtype=np.int64), nb + 1], axis=1)
@@ -468,6 +519,10 @@ def solve_pixels_local(
     G = np.matmul(X, X.transpose(0, 2, 1))
     MF = np.ascontiguousarray(G[:, rows[:, :, None], rows[:, None, :]])
     Q = np.matmul(X, Rc)
+    Yc = np.empty((P if bounded else 0, T, 3))
+    Yk = np.empty(Yc.shape, np.uint8)
+    if bounded:
+        _kernels.clipped_values(Rin, sat, Yc, Yk)
     u, best, dcol, scol, res, yty, nvalid = _outputs(P, k)
 
     def run(lo: int, hi: int) -> None:
@@ -476,8 +531,8 @@ def solve_pixels_local(
             q = slice(p, p + 1)
             _kernels.solve_pixels_kernel(
                 np.ascontiguousarray(X[p].T), nb, MF[p], smask, sptr, sidx, gptr, gidx,
-                fgptr, fgidx, Rc[q], sat[q], Q[q], n_colour, bool(prune), u[q], best[q],
-                dcol[q], scol[q], res[q], yty[q], nvalid[q],
+                fgptr, fgidx, Rc[q], sat[q], Q[q], n_colour, bool(prune), Yc[q], Yk[q], bounded,
+                u[q], best[q], dcol[q], scol[q], res[q], yty[q], nvalid[q],
             )  # fmt: skip
 
     n_threads = max(1, min(numba.get_num_threads(), P))

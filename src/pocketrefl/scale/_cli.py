@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .._shared.cli import friendly
+from .._shared.cli import clipped_option, friendly
 from .._shared.progress import console
 
 __all__ = ["scale_options", "scale_kwargs", "batch"]
@@ -71,6 +71,7 @@ def scale_kwargs(tile_size, workers, scheduler, no_resume) -> dict:
     show_default=True,
     help="As `pocketrefl reconstruct --references`.",
 )
+@clipped_option("drop")
 @scale_options
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @friendly
@@ -81,6 +82,7 @@ def batch(
     k,
     search,
     references,
+    clipped,
     tile_size,
     workers,
     scheduler,
@@ -97,6 +99,7 @@ def batch(
         k=k,
         search=search,
         references=references,
+        clipped=clipped,
         progress=not no_progress,
         **scale_kwargs(tile_size, workers, scheduler, no_resume),
     )

@@ -79,6 +79,7 @@ class TileParams:
     band: int | None = None
     search: str = "grid"
     references: str = "chart"
+    clipped: str = "drop"
 
 
 def work_folder(out: str | Path) -> Path:

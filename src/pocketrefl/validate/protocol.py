@@ -28,8 +28,10 @@ reconstruction of a case with one switch changed):
 
 Every sweep case (and the main case with the ablations) is also reconstructed with the
 ``local`` variant: the chart's references rendered at every texel with the camera and light
-path estimated from the capture (:mod:`pocketrefl.reconstruct.locality`); ``paper`` stays the
-paper's method, the baseline.
+path estimated from the capture (:mod:`pocketrefl.reconstruct.locality`), and with
+``local+bound``: the same with the clipped samples as lower bounds on the fit
+(``clipped="bound"``); ``paper`` stays the paper's method, the baseline. The ablations also
+have ``bound`` (the paper's method with the bounds).
 
 Captures are cached under ``OUT/captures/<case>/`` (an interrupted run resumes there).
 """
@@ -97,9 +99,12 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # the chart's references rendered at every texel with the camera and light path estimated
     # from the capture (pocketrefl.reconstruct.locality): the project's answer to locality
     "local": {"references": "local"},
+    # clipped samples as lower bounds on the fit instead of dropped (solve_pixels, clipped=)
+    "bound": {"clipped": "bound"},
+    "local+bound": {"references": "local", "clipped": "bound"},
 }
-#: The variants of every sweep case: the paper's method (the baseline) and the local one.
-SWEEP_VARIANTS = ("paper", "local")
+#: The variants of every sweep case: the paper's method (the baseline) and the project's.
+SWEEP_VARIANTS = ("paper", "local", "local+bound")
 
 
 @dataclass
@@ -132,7 +137,7 @@ def plan(quick: bool = False, parts: Sequence[str] = PARTS) -> list[Case]:
             )
     if quick:
         quick_setup = Setup(width=320, height=180, frames=240, resolution=32)
-        variants = ["paper", "no DTW", "local"]
+        variants = ["paper", "no DTW", "local", "local+bound"]
         cases = [Case("quick", "main", quick_setup, _materials(8), variants)]
         return [c for c in cases if c.part in parts]
     main = Case("main", "main", Setup(), _materials(1), ["paper"])
