@@ -7,6 +7,9 @@ P pixels (4096 with ``--quick``, 65,536 otherwise) built as ``d a + s sum_j u_j 
 with 2% saturated components. Times :func:`pocketrefl.reconstruct.solve.solve_pixels` on all
 pixels (JIT warmed first, best of ``--repeat``) and the literal dense Eq. 16 with one
 ``scipy.optimize.nnls`` per neighbourhood on a subset of pixels (scaled to per pixel).
+Also the bounded fit (``clipped="bound"``) against the paper's drop on the same pixels with
+their highlights clipped (at 70 % of each pixel's peak: the flagged components hold the clip
+level, a run of frames per pixel as in a capture).
 Timings on a shared machine are contended: report them with that caveat.
 """
 
@@ -48,6 +51,22 @@ def synthetic_pixels(a, B, nb, P, rng, sat_frac=0.02, noise=0.01):
     R += noise * rng.normal(size=R.shape)
     R_sat = rng.random((P, T)) < sat_frac
     return R.astype(np.float32), R_sat
+
+
+def clip_highlights(R, frac=0.7):
+    """``R`` with each pixel clipped at ``frac`` of its brightest sample: (clipped R, flags)."""
+    level = frac * R.max(axis=(1, 2))[:, None, None]
+    return np.minimum(R, level), (R > level).any(axis=2)
+
+
+def best_time(fn, repeat):
+    """Best wall-clock seconds of ``repeat`` calls of ``fn()``."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times), times
 
 
 def scipy_loop(a, B, R, R_sat, nb, n_colour=10) -> float:
@@ -97,12 +116,16 @@ def main(argv: list[str] | None = None) -> dict:
 
     # warm the JIT (and the cache) on a few pixels
     solve_pixels(a, B, R[:64], R_sat=R_sat[:64], neighbourhoods=nb)
-    times = []
-    for _ in range(args.repeat):
-        t0 = time.perf_counter()
-        solve_pixels(a, B, R, R_sat=R_sat, neighbourhoods=nb)
-        times.append(time.perf_counter() - t0)
-    ours = min(times) / P * 1e6
+    best, times = best_time(
+        lambda: solve_pixels(a, B, R, R_sat=R_sat, neighbourhoods=nb), args.repeat
+    )
+    ours = best / P * 1e6
+
+    Rc, Rc_sat = clip_highlights(R)
+    solve_pixels(a, B, Rc[:64], R_sat=Rc_sat[:64], neighbourhoods=nb, clipped="bound")
+    kw = dict(R_sat=Rc_sat, neighbourhoods=nb)
+    drop_s, _ = best_time(lambda: solve_pixels(a, B, Rc, **kw), args.repeat)
+    bound_s, _ = best_time(lambda: solve_pixels(a, B, Rc, clipped="bound", **kw), args.repeat)
 
     t0 = time.perf_counter()
     inside = scipy_loop(a, B, R[:Ps], R_sat[:Ps], nb)
@@ -117,6 +140,9 @@ def main(argv: list[str] | None = None) -> dict:
         "ratio": theirs / ours,
         "scipy_nnls_only_us_per_pixel": theirs_nnls_only,
         "ratio_nnls_only": theirs_nnls_only / ours,
+        "clipped_drop_us_per_pixel": drop_s / P * 1e6,
+        "clipped_bound_us_per_pixel": bound_s / P * 1e6,
+        "clipped_frames_per_pixel": float(Rc_sat.sum(axis=1).mean()),
         "pixels": P,
         "scipy_pixels": Ps,
         "T": T,

@@ -473,33 +473,44 @@ def _hinge(XT, rows, u, dcol, scol, Yc, Yk, f_mask, satlist, nsat, act, n):
 
 
 @njit
-def _bounded_system(G0, h0, XT, rows, dcol, scol, Yc, satlist, nsat, act, n, G, h):
-    """G0, h0 plus the rows of the flagged components, weighted by ``act`` (:func:`_hinge`:
-    1 below a bound or a measurement, BOUND_OVERSHOOT above a bound; a bound is an
-    observation at its value); returns their weighted y.y."""
-    for i in range(n):
-        h[i] = h0[i]
-        for j in range(n):
-            G[i, j] = G0[i, j]
-    yy = 0.0
+def _code_weight(code):
+    """Weight of a flagged component's row in the system for its :func:`_hinge` code."""
+    if code == 0:
+        return 0.0
+    return BOUND_OVERSHOOT if code == 2 else 1.0
+
+
+@njit
+def _bounded_update(G, h, XT, rows, dcol, scol, Yc, satlist, nsat, old, act, n):
+    """Add to G, h the rows of the flagged components whose weight changed from code ``old``
+    to code ``act`` (:func:`_hinge`: 1 below a bound or a measurement, BOUND_OVERSHOOT above a
+    bound; a bound is an observation at its value); returns the change of their weighted
+    y.y. From ``old`` all 0 it adds every row; later only the few whose side changed."""
+    dyy = 0.0
     for a in range(nsat):
         al = 0.0
         be = 0.0
         ga = 0.0
         hd = 0.0
         hs = 0.0
+        moved = False
         for c in range(3):
+            o = old[a * 3 + c]
             code = act[a * 3 + c]
-            if code != 0:
-                wt = BOUND_OVERSHOOT if code == 2 else 1.0
-                y = Yc[satlist[a], c]
-                al += wt * dcol[c] * dcol[c]
-                be += wt * dcol[c] * scol[c]
-                ga += wt * scol[c] * scol[c]
-                hd += wt * dcol[c] * y
-                hs += wt * scol[c] * y
-                yy += wt * y * y
-        if al == 0.0 and ga == 0.0:
+            if o == code:
+                continue
+            wt = _code_weight(code) - _code_weight(o)
+            if wt == 0.0:
+                continue
+            moved = True
+            y = Yc[satlist[a], c]
+            al += wt * dcol[c] * dcol[c]
+            be += wt * dcol[c] * scol[c]
+            ga += wt * scol[c] * scol[c]
+            hd += wt * dcol[c] * y
+            hs += wt * scol[c] * y
+            dyy += wt * y * y
+        if not moved:
             continue
         xt = XT[satlist[a]]
         x0 = xt[0]
@@ -513,12 +524,12 @@ def _bounded_system(G0, h0, XT, rows, dcol, scol, Yc, satlist, nsat, act, n, G, 
             for j in range(1, i + 1):
                 G[i, j] += ga * xi * xt[rows[j]]
                 G[j, i] = G[i, j]
-    return yy
+    return dyy
 
 
 @njit
 def _bounded_fit(
-    G0, h0, yty0, res0, XT, rows, dcol, scol, Yc, Yk, f_mask, satlist, nsat, act, n,
+    G0, h0, yty0, res0, XT, rows, dcol, scol, Yc, Yk, f_mask, satlist, nsat, act, prev, n,
     x, xb, G, h, L, z, w, sd, flags, pidx,
 ):  # fmt: skip
     """Minimise the bounded objective of one candidate (``solve_pixels_kernel``, Notes).
@@ -529,12 +540,21 @@ def _bounded_fit(
     """
     for a in range(3 * nsat):
         act[a] = 0
+        prev[a] = 0
     short, changed = _hinge(XT, rows, x, dcol, scol, Yc, Yk, f_mask, satlist, nsat, act, n)
     if not changed:
         return res0  # no component carries a bound
     best = res0 + short
+    for i in range(n):
+        h[i] = h0[i]
+        for j in range(n):
+            G[i, j] = G0[i, j]
+    yy = 0.0
     for _ in range(BOUND_ITERATIONS):
-        yy = _bounded_system(G0, h0, XT, rows, dcol, scol, Yc, satlist, nsat, act, n, G, h)
+        # the system of the current sides: the previous one plus the rows that moved
+        yy += _bounded_update(G, h, XT, rows, dcol, scol, Yc, satlist, nsat, prev, act, n)
+        for a in range(3 * nsat):
+            prev[a] = act[a]
         nnls_gram_core(G, h, yty0 + yy, xb, L, z, w, sd, flags, pidx)
         short, changed = _hinge(XT, rows, xb, dcol, scol, Yc, Yk, f_mask, satlist, nsat, act, n)
         obj = gram_residual(G0, h0, yty0, xb, n) + short
@@ -675,6 +695,7 @@ def solve_pixels_kernel(
         dcol = np.empty(3)
         scol = np.empty(3)
         act = np.zeros(3 * T, dtype=np.uint8)
+        prev = np.zeros(3 * T, dtype=np.uint8)
         Gb = np.empty((n, n))
         hb = np.empty(n)
         xb = np.empty(n)
@@ -847,7 +868,7 @@ def solve_pixels_kernel(
                         rows[i + 1] = members[f, i] + 1
                     res = _bounded_fit(
                         Gs[f], hs[f], ytys[f], res, XT, rows, dcol, scol, Yc[p], Yk[p], smask[f],
-                        satlist, nsat, act, n, x, xb, Gb, hb, L, z, w, sd, flags, pidx,
+                        satlist, nsat, act, prev, n, x, xb, Gb, hb, L, z, w, sd, flags, pidx,
                     )  # fmt: skip
                 score = res / nv
                 if score < best_score or (score == best_score and f < best_f):
