@@ -30,7 +30,7 @@ from .capture.autodetect import capture_files, resolve_capture
 from .capture.sample import sample_capture
 from .chart import Chart, load_chart
 from .reconstruct.neighbourhoods import candidate_neighbourhoods
-from .reconstruct.solve import CLIPPED_MODES, SolveResult, solve_pixels
+from .reconstruct.solve import SolveResult, check_clipped, solve_pixels
 from .scale.run import TileParams, choose_tile_size, solve_tiled
 from .svbrdf import SVBRDF, save
 
@@ -360,10 +360,7 @@ def reconstruct_samples(
         raise InputError(
             f"unknown references {references!r}", hint=f"Valid: {', '.join(REFERENCE_METHODS)}"
         )
-    if clipped not in CLIPPED_MODES:
-        raise InputError(
-            f"unknown clipped mode {clipped!r}", hint=f"Valid: {', '.join(CLIPPED_MODES)}"
-        )
+    check_clipped(clipped)
     timings = timings or Timings()
     P = samples.target.shape[0]
     local, locality = None, {}

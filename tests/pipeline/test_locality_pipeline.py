@@ -117,3 +117,11 @@ def test_unknown_references_is_refused(capture):
 
     with pytest.raises(InputError, match="unknown references 'loca'"):
         reconstruct(capture, None, resolution=RES, references="loca", progress=False)
+
+
+def test_unknown_clipped_mode_is_refused(capture):
+    from pocketrefl._shared.errors import InputError
+
+    with pytest.raises(InputError, match="clipped must be one of drop, bound") as e:
+        reconstruct(capture, None, resolution=RES, clipped="bounds", progress=False)
+    assert e.value.field == "clipped" and e.value.value == "bounds"

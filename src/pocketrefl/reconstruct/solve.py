@@ -40,7 +40,7 @@ from pocketrefl._shared.errors import InputError, ShapeError
 
 from . import _kernels
 
-__all__ = ["SolveResult", "solve_pixels", "solve_pixels_local"]
+__all__ = ["CLIPPED_MODES", "SolveResult", "check_clipped", "solve_pixels", "solve_pixels_local"]
 
 #: Pixels per chunk (bounds the float64 copy of R and the projections in memory).
 CHUNK = 2048
@@ -133,7 +133,7 @@ def _check_n_colour(n_colour: object) -> int:
 CLIPPED_MODES = ("drop", "bound")
 
 
-def _check_clipped(clipped: object) -> bool:
+def check_clipped(clipped: object) -> bool:
     """True for ``"bound"``; an InputError for anything but :data:`CLIPPED_MODES`."""
     if clipped not in CLIPPED_MODES:
         raise InputError(
@@ -332,7 +332,7 @@ def solve_pixels(
     if not isinstance(prune, bool | np.bool_):
         raise InputError("prune must be True or False", field="prune", value=prune)
     prune = bool(prune)
-    bounded = _check_clipped(clipped)
+    bounded = check_clipped(clipped)
     nb = _check_neighbourhoods(neighbourhoods, J)
     S, k = nb.shape
 
@@ -497,7 +497,7 @@ def solve_pixels_local(
         raise ShapeError("R", f"({P}, {T}, 3)", Rr.shape)
     Rs = _bool_mask(R_sat, "R_sat", (P, T))
     n_colour = _check_n_colour(n_colour)
-    bounded = _check_clipped(clipped)
+    bounded = check_clipped(clipped)
     nb = _check_neighbourhoods(neighbourhoods, J)
     S, k = nb.shape
     rows = np.concatenate([np.zeros((S, 1), dtype=np.int64), nb + 1], axis=1)
