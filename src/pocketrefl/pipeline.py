@@ -38,6 +38,7 @@ __all__ = [
     "ReconstructResult",
     "reconstruct",
     "reconstruct_samples",
+    "check_methods",
     "choose_reference",
     "normalized_responses",
 ]
@@ -306,6 +307,26 @@ def _solve_local(refs, cal: Calibrated, samples, nb, bar, clipped="drop") -> Sol
     )
 
 
+def check_methods(search: object, references: object, clipped: object) -> None:
+    """An InputError naming the option and its value unless each is one of its valid modes
+    (:data:`SEARCH_METHODS`, :data:`REFERENCE_METHODS`, ``solve.CLIPPED_MODES``).
+
+    :func:`reconstruct` calls it before loading the capture, so a misspelt mode fails at once
+    rather than after the sampling pass over every frame."""
+    for name, value, valid in (
+        ("search", search, SEARCH_METHODS),
+        ("references", references, REFERENCE_METHODS),
+    ):
+        if value not in valid:
+            raise InputError(
+                f"unknown {name} {value!r}",
+                field=name,
+                value=value,
+                hint=f"Valid: {', '.join(valid)}",
+            )
+    check_clipped(clipped)
+
+
 def reconstruct_samples(
     samples,
     chart: Chart,
@@ -352,15 +373,7 @@ def reconstruct_samples(
     (:mod:`pocketrefl.scale`); it is keyed by the calibrated tile sequences and the options, so
     a hit returns what the call would compute.
     """
-    if search not in SEARCH_METHODS:
-        raise InputError(
-            f"unknown alignment search {search!r}", hint=f"Valid: {', '.join(SEARCH_METHODS)}"
-        )
-    if references not in REFERENCE_METHODS:
-        raise InputError(
-            f"unknown references {references!r}", hint=f"Valid: {', '.join(REFERENCE_METHODS)}"
-        )
-    check_clipped(clipped)
+    check_methods(search, references, clipped)
     timings = timings or Timings()
     P = samples.target.shape[0]
     local, locality = None, {}
@@ -550,6 +563,7 @@ def reconstruct(
         (:mod:`pocketrefl.report.diagnostics`; a tiled run has no per-tile sequences), which
         ``pocketrefl report`` shows. Off by default (the output is then unchanged).
     """
+    check_methods(search, references, clipped)
     if normals and references == "local":
         raise InputError(
             "the locality-aware references assume a flat target (every normal +Z)",

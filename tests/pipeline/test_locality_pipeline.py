@@ -112,16 +112,31 @@ def test_unreliable_estimate_falls_back_to_the_papers_path(capture, runs, monkey
         np.testing.assert_array_equal(getattr(r.svbrdf, name), getattr(chart.svbrdf, name))
 
 
-def test_unknown_references_is_refused(capture):
+@pytest.mark.parametrize(
+    "option, value, message",
+    [
+        ("references", "loca", "unknown references 'loca'"),
+        ("search", "grids", "unknown search 'grids'"),
+        ("clipped", "bounds", "clipped must be one of drop, bound"),
+    ],
+)
+def test_unknown_mode_is_refused_before_the_capture_is_read(
+    capture, monkeypatch, option, value, message
+):
+    """A misspelt mode fails at once, naming the option and the value, not after sampling."""
+    import pocketrefl.pipeline as pipeline
     from pocketrefl._shared.errors import InputError
 
-    with pytest.raises(InputError, match="unknown references 'loca'"):
-        reconstruct(capture, None, resolution=RES, references="loca", progress=False)
+    def never(*args, **kwargs):
+        raise AssertionError("the capture was read before the options were checked")
 
-
-def test_unknown_clipped_mode_is_refused(capture):
-    from pocketrefl._shared.errors import InputError
-
-    with pytest.raises(InputError, match="clipped must be one of drop, bound") as e:
-        reconstruct(capture, None, resolution=RES, clipped="bounds", progress=False)
-    assert e.value.field == "clipped" and e.value.value == "bounds"
+    monkeypatch.setattr(pipeline, "resolve_capture", never)
+    monkeypatch.setattr(pipeline, "sample_capture", never)
+    with pytest.raises(InputError, match=message) as e:
+        reconstruct(capture, None, resolution=RES, progress=False, **{option: value})
+    assert e.value.field == option and e.value.value == value
+    # the chain below reconstruct refuses it too (callers of reconstruct_samples)
+    with pytest.raises(InputError, match=message):
+        pipeline.check_methods(
+            **{"search": "grid", "references": "chart", "clipped": "drop", option: value}
+        )

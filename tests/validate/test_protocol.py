@@ -93,7 +93,7 @@ def test_sphere_render_of_a_lambertian_sphere_is_the_cosine_law():
 
 
 @pytest.mark.slow
-def test_quick_validation_writes_its_json_and_pictures(tmp_path):
+def test_quick_validation_writes_its_json_and_pictures(tmp_path, monkeypatch):
     """``pocketrefl validate --quick --json FILE``: the CI smoke run of the protocol."""
     from click.testing import CliRunner
 
@@ -118,11 +118,58 @@ def test_quick_validation_writes_its_json_and_pictures(tmp_path):
     assert sm["observed"]["average"] >= sm["span_floor_observed"]["average"]
     assert (out / "fig8.png").stat().st_size > 10_000
     assert (out / "worst.png").stat().st_size > 10_000
+    assert res["headline"] == {"case": "quick", "variant": "paper"}
     # a rerun reuses the cached capture
     stamp = (out / "captures" / "quick" / "validation-case.json").stat().st_mtime_ns
     r = CliRunner().invoke(main, ["validate", "--quick", "-o", str(out), "--no-progress"])
     assert r.exit_code == 0, r.output
     assert (out / "captures" / "quick" / "validation-case.json").stat().st_mtime_ns == stamp
+    # a plan whose case has no ``paper`` variant runs too: its first variant heads the JSON
+    from pocketrefl.validate import protocol
+
+    cases = plan(True)
+    cases[0].variants = ["no DTW"]
+    monkeypatch.setattr(protocol, "plan", lambda q=False, parts=PARTS: cases)
+    got = protocol.run_validation(out, quick=True, progress=False)
+    assert got["headline"] == {"case": "quick", "variant": "no DTW"}
+    assert got["average"] == res["cases"]["quick"]["variants"]["no DTW"]["summary"]["average"]
+    assert (out / "fig8.png").stat().st_size > 10_000
+
+
+def _fake_variant(rng, n):
+    errs = np.sort(rng.uniform(0.01, 3.0, n))
+    mats = {
+        f"m{i}": {
+            "whole": e,
+            "observed": e / 4,
+            "span_floor": e / 10,
+            "span_floor_observed": e / 40,
+        }
+        for i, e in enumerate(errs)
+    }
+    return {"materials": mats}
+
+
+def test_fig8_draws_the_main_case_and_every_other_case(tmp_path):
+    """The Fig. 8 plot from figures alone: headline bars, other cases with 1 or 3 variants."""
+    from pocketrefl.validate.pictures import fig8
+
+    rng = np.random.default_rng(0)
+    result = {
+        "headline": {"case": "main", "variant": "k=4"},
+        "cases": {
+            "main": {"variants": {v: _fake_variant(rng, 30) for v in ("k=4", "local")}},
+            "sweep": {
+                "label": "sweep baseline",
+                "variants": {v: _fake_variant(rng, 9) for v in ("k=4", "a", "b")},
+            },
+            "one": {"variants": {"x": _fake_variant(rng, 1)}},
+        },
+    }
+    path = fig8(result, tmp_path / "fig8.png")
+    assert path.stat().st_size > 10_000
+    alone = fig8({"cases": {"main": result["cases"]["main"]}}, tmp_path / "alone.png")
+    assert alone.stat().st_size > 10_000
 
 
 def test_observed_geometry_matches_a_frame_by_frame_loop(tmp_path):

@@ -26,8 +26,12 @@ def _sorted(variant: dict[str, Any], key: str) -> NDArray[np.float64]:
 def fig8(result: dict[str, Any], path: str | os.PathLike[str]) -> Path:
     """Per-material error sorted increasing (the paper's Fig. 8), whole hemisphere and observed.
 
-    The main case's paper variant is drawn as bars; every other variant of the main case and the
-    baseline of every other case as a line of its own sorted errors (ablations, sweeps).
+    Left, the first (main) case: its headline variant (``result["headline"]``; the paper's
+    method) as bars, every other variant as a line of its own sorted errors (the ablations),
+    and the chart's span floor. Right, every other case (locality, robustness, hold-out,
+    designed chart): its headline variant dashed and its last variant (the project's most
+    complete method, e.g. ``local+bound``) solid, in one colour per case, stretched to the
+    main case's material count. The paper's 8 % / 16 % as horizontal lines in every panel.
     """
     import matplotlib
 
@@ -36,33 +40,59 @@ def fig8(result: dict[str, Any], path: str | os.PathLike[str]) -> Path:
 
     cases = result["cases"]
     main_name = next(iter(cases))
-    fig, axes = plt.subplots(2, 1, figsize=(11, 8.5), constrained_layout=True)
-    for ax, key, title in (
-        (axes[0], "whole", "whole hemisphere (the paper's Fig. 8 metric)"),
-        (axes[1], "observed", "over the (light, view) pairs the capture observed"),
+    head = result.get("headline", {}).get("variant", "paper")
+    others = [c for c in cases if c != main_name]
+    ncol = 2 if others else 1
+    fig, axes = plt.subplots(
+        2, ncol, figsize=(11 * ncol / 1.4, 8.5), constrained_layout=True, squeeze=False
+    )
+    colours = plt.get_cmap("tab20")
+    for row, (key, title) in enumerate(
+        (
+            ("whole", "whole hemisphere (the paper's Fig. 8 metric)"),
+            ("observed", "over the (light, view) pairs the capture observed"),
+        )
     ):
-        base = cases[main_name]["variants"]["paper"]
+        variants = cases[main_name]["variants"]
+        base_name = head if head in variants else next(iter(variants))
+        base = variants[base_name]
         e = 100 * _sorted(base, key)
-        ax.bar(np.arange(len(e)), e, color="#4c72b0", width=0.9, label=f"{main_name}: paper")
-        for cname, case in cases.items():
-            for vname, var in case["variants"].items():
-                if cname == main_name and vname == "paper":
-                    continue
-                ev = 100 * _sorted(var, key)
-                x = np.linspace(0, len(e) - 1, len(ev)) if len(ev) != len(e) else np.arange(len(e))
-                label = vname if cname == main_name else (case.get("label") or cname)
-                ax.plot(x, ev, lw=1.2, label=label)
+        ax = axes[row, 0]
+        ax.bar(np.arange(len(e)), e, color="#4c72b0", width=0.9, label=f"{main_name}: {base_name}")
+        for vname, var in variants.items():
+            if vname != base_name:
+                ax.plot(np.arange(len(e)), 100 * _sorted(var, key), lw=1.2, label=vname)
         floor = 100 * _sorted(base, {"whole": "span_floor", "observed": "span_floor_observed"}[key])
         if floor.size:
             ax.plot(np.arange(len(floor)), floor, "k-", lw=1.5, label="chart span floor")
-        for name, val, ls in (("paper average", 8, "--"), ("paper worst", 16, ":")):
-            ax.axhline(val, color="k", ls=ls, lw=0.8, label=name)
-        ax.set_yscale("log")
-        ax.set_ylim(bottom=0.1)  # on-chart materials' floors reach 1e-6 %: not worth the axis
-        ax.set_xlabel("materials, sorted by increasing error (sweep cases stretched to fit)")
-        ax.set_ylabel("RMS error (%)")
-        ax.set_title(title, loc="left")
-        ax.legend(fontsize=7, ncol=4, loc="upper left")
+        ax.set_title(f"{main_name}: {title}", loc="left", fontsize=10)
+        panels = [ax]
+        if others:
+            ax = axes[row, 1]
+            for n, cname in enumerate(others):
+                case_vars = cases[cname]["variants"]
+                label = cases[cname].get("label") or cname
+                colour = colours((2 * n) % 20 + (2 * n // 20) % 2)  # the dark shades first
+                names = list(case_vars)
+                first = head if head in case_vars else names[0]
+                for vname, ls in ((first, "--"), (names[-1], "-")):
+                    ev = 100 * _sorted(case_vars[vname], key)
+                    x = np.linspace(0, len(e) - 1, len(ev)) if len(ev) > 1 else np.zeros(len(ev))
+                    ax.plot(x, ev, ls, color=colour, lw=1.0, label=f"{label}: {vname}")
+                    if names[-1] == first:
+                        break
+            ax.set_title(
+                f"other cases ({head} dashed, last variant solid): {key}", loc="left", fontsize=10
+            )
+            panels.append(ax)
+        for ax in panels:
+            for name, val, ls in (("paper average", 8, "--"), ("paper worst", 16, ":")):
+                ax.axhline(val, color="k", ls=ls, lw=0.8, label=name)
+            ax.set_yscale("log")
+            ax.set_ylim(bottom=0.1)  # on-chart materials' floors reach 1e-6 %: not worth the axis
+            ax.set_xlabel("materials, sorted by increasing error (other cases stretched to fit)")
+            ax.set_ylabel("RMS error (%)")
+            ax.legend(fontsize=6, ncol=2, loc="upper left")
     with atomic_path(Path(path)) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)

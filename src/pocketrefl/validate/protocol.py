@@ -345,6 +345,11 @@ def summarize(per: dict[str, dict[str, Any]]) -> dict[str, Any]:
 # -- the run --------------------------------------------------------------------------------
 
 
+def _headline(case: Case) -> str:
+    """The variant whose figures head the JSON: the paper's method, else the case's first."""
+    return "paper" if "paper" in case.variants else case.variants[0]
+
+
 def run_validation(
     out: str | os.PathLike[str] = "validation-out",
     *,
@@ -420,11 +425,13 @@ def run_validation(
                 f"   observed {100 * sm['observed']['average']:5.1f} / "
                 f"{100 * sm['observed']['worst']:5.1f} %"
             )
-            if case.part == "main" and v == "paper":
+            if case.part == "main" and v == _headline(case):
                 worst_pick = (r.svbrdf, gt, ev["materials"])
         result["cases"][case.name] = entry
-    head = result["cases"][cases[0].name]["variants"]["paper"]["summary"]
+    head_variant = _headline(cases[0])
+    head = result["cases"][cases[0].name]["variants"][head_variant]["summary"]
     result.update(
+        headline={"case": cases[0].name, "variant": head_variant},
         average=head["average"],
         worst=head["worst"],
         observed=head["observed"],
