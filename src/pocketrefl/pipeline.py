@@ -134,6 +134,12 @@ WEAK_SPECULAR = 0.4
 #: ~170 kB a texel at 900 frames and 23 references).
 LOCAL_BLOCK = 512
 
+#: Share of the frames clipped in every channel (``clipped_all`` map) above which a texel's
+#: highlight peak counts as unmeasured: the run warns (validation, main capture: silver- and
+#: aluminium-polished 0.29-0.30 of the frames, 222-259 % off; nickel-, platinum- and
+#: copper-polished 0.15, 9-45 %; the brushed metals 0.07, 2 %).
+WHITE_CLIP_WARN = 0.1
+
 #: Pixels per chunk of the alignment and reconstruction stages (one progress step each).
 CHUNK = 4096
 
@@ -305,6 +311,27 @@ def _solve_local(refs, cal: Calibrated, samples, nb, bar, clipped="drop") -> Sol
             for f in dataclasses.fields(SolveResult)
         }
     )
+
+
+def _clipping_report(clipped_all: NDArray[np.float32], valid: NDArray[np.bool_]) -> dict:
+    """How much of the map clips white (every channel), with a warning where it matters."""
+    frac = np.where(valid, clipped_all, 0.0)
+    n_valid = max(int(valid.sum()), 1)
+    over = frac >= WHITE_CLIP_WARN
+    rep = {
+        "threshold": WHITE_CLIP_WARN,
+        "texels_over": float(over.sum() / n_valid),
+        "max_fraction": float(frac.max()) if frac.size else 0.0,
+    }
+    if over.any():
+        console.print(
+            f"[bold]warning[/]: at {int(over.sum())} texels ({100 * rep['texels_over']:.1f} %) "
+            f"every channel clips in at least {100 * WHITE_CLIP_WARN:g} % of the frames (up "
+            f"to {100 * rep['max_fraction']:.0f} %): their highlight's peak is not measured, "
+            "so their specular scale is uncertain (only bounded below with --clipped bound). "
+            "Capture again with a lower exposure or a dimmer light; the map is clipped_all.exr."
+        )
+    return rep
 
 
 def check_methods(search: object, references: object, clipped: object) -> None:
@@ -615,6 +642,7 @@ def reconstruct(
     valid = sol.neighbourhood.reshape(ry, rx) >= 0
     residual = np.where(valid, sol.residual_relative.reshape(ry, rx), np.nan).astype(np.float32)
     members = np.maximum(sol.members, 0).reshape(ry, rx, -1).astype(np.int16)
+    clipped_all = (sol.n_clipped_all.reshape(ry, rx) / n_frames).astype(np.float32)
     sv = SVBRDF(
         size_mm=np.asarray(samples.size_mm, float),
         diffuse=sol.diffuse.reshape(ry, rx, 3).astype(np.float32),
@@ -625,7 +653,10 @@ def reconstruct(
         .astype(np.float32),
         residual=residual,
         chart=chart,
-        extra_maps={"dropped": (sol.n_dropped.reshape(ry, rx) / n_frames).astype(np.float32)},
+        extra_maps={
+            "dropped": (sol.n_dropped.reshape(ry, rx) / n_frames).astype(np.float32),
+            "clipped_all": clipped_all,
+        },
         normal=normal_result.normal if normals else None,
         metadata={
             "method": {
@@ -643,6 +674,7 @@ def reconstruct(
                 **({"normals": normal_result.diagnostics} if normals else {}),
             },
             "capture": str(Path(capture).resolve()),
+            "clipping": _clipping_report(clipped_all, valid),
         },
     )
     path = None

@@ -282,3 +282,32 @@ def test_reuse_freed_memory_keeps_pages_for_the_next_array():
         after = _faults_of_a_fresh_array(size)
     assert max(again) < pages // 10, again
     assert after > pages // 2, after
+
+
+def test_white_clipped_highlights_are_mapped_and_reported(tmp_path: Path, capsys):
+    """A polished silver tile clips white (every channel) over a run of frames: the
+    ``clipped_all`` map says so there and nowhere else, the run warns, svbrdf.json reports it."""
+    from pocketrefl.pipeline import WHITE_CLIP_WARN
+    from pocketrefl.simulate import simulate_capture
+
+    mats = ["white-paint", "silver-polished"]
+    cap = simulate_capture(
+        tmp_path / "cap", materials=[get_material(n) for n in mats], progress=False, **SIM
+    )
+    r = reconstruct(cap, tmp_path / "out", resolution=RES, progress=False)
+    frac = r.svbrdf.extra_maps["clipped_all"]
+    idx = load_ground_truth(cap).at_texels((RES, RES), erode=1)
+    silver, paint = frac[idx == 1], frac[idx == 0]
+    assert silver.size and paint.size
+    assert np.all(paint == 0), "a matte paint never clips"
+    # the texels whose mirror direction the light crosses clip white for a tenth of the frames
+    assert silver.max() >= WHITE_CLIP_WARN and np.count_nonzero(silver) >= 5
+    np.testing.assert_array_equal(read_exr(r.path / "clipped_all.exr"), frac)
+    doc = json.loads((r.path / "svbrdf.json").read_text())
+    assert doc["maps"]["clipped_all"] == "clipped_all.exr"
+    clip = doc["clipping"]
+    assert clip["threshold"] == WHITE_CLIP_WARN
+    assert clip["texels_over"] == pytest.approx(np.mean(frac >= WHITE_CLIP_WARN))
+    assert clip["max_fraction"] == pytest.approx(float(frac.max()))
+    said = capsys.readouterr()
+    assert "every channel clips" in said.out + said.err

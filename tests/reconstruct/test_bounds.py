@@ -216,3 +216,44 @@ def test_unknown_clipped_mode_is_refused(chart, bad):
     assert e.value.field == "clipped" and "drop" in str(e.value)
     with pytest.raises(InputError):
         solve_pixels_local(np.ones((2, T)), np.ones((2, J, T)), R, neighbourhoods=nb, clipped=bad)
+
+
+def clipped_all_naive(R, sat, near=0.75):
+    """Frames flagged in the pixel whose three channels are finite, the brightest > 0 and the
+    others within ``near`` of it (the rule of ``_kernels.clipped_values``)."""
+    n = np.zeros(R.shape[0], np.int64)
+    for p in range(R.shape[0]):
+        for t in range(R.shape[1]):
+            x = R[p, t].astype(float)
+            if sat[p, t] and np.all(np.isfinite(x)) and x.max() > 0 and x.min() >= near * x.max():
+                n[p] += 1
+    return n
+
+
+def test_clipped_all_counts_the_frames_clipped_in_every_channel(chart):
+    a, B, nb = chart
+    R, sat, _ = noisy_clipped(chart, 10, seed=4)
+    R = R.copy()
+    # hand-made frames of pixel 0: white (counted), a dim blue channel (a measurement, not
+    # counted), a NaN channel, an unflagged white frame, an invalid (all-zero) frame
+    R[0, :5], sat[0, :5] = 0.0, False
+    R[0, 0], sat[0, 0] = (2.0, 1.9, 1.6), True
+    R[0, 1], sat[0, 1] = (2.0, 1.9, 0.5), True
+    R[0, 2], sat[0, 2] = (2.0, np.nan, 1.9), True
+    R[0, 3], sat[0, 3] = (2.0, 1.9, 1.6), False
+    R[0, 4], sat[0, 4] = (0.0, 0.0, 0.0), True
+    want = clipped_all_naive(R, sat)
+    assert want.max() > 0 and want.min() < want.max()  # white runs of several lengths
+    ref = clipped_all_naive(R[:1, :5], sat[:1, :5])
+    assert ref[0] == 1  # only frame 0 of the hand-made ones
+    for clipped in ("drop", "bound"):
+        res = solve_pixels(a, B, R, R_sat=sat, neighbourhoods=nb, clipped=clipped)
+        np.testing.assert_array_equal(res.n_clipped_all, want)
+    P = R.shape[0]
+    loc = solve_pixels_local(
+        np.tile(a, (P, 1)), np.tile(B, (P, 1, 1)), R, R_sat=sat, neighbourhoods=nb
+    )
+    np.testing.assert_array_equal(loc.n_clipped_all, want)
+    # nothing flagged, nothing counted
+    none = solve_pixels(a, B, np.where(sat[..., None], 0.0, R), neighbourhoods=nb)
+    assert not none.n_clipped_all.any()

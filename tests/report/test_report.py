@@ -151,3 +151,18 @@ def test_cli_report(folder, tmp_path):
     _check(out.read_text())
     res = CliRunner().invoke(main, ["report", str(tmp_path / "none"), "-o", str(out)])
     assert res.exit_code == 2 and "svbrdf.json" in res.output
+
+
+def test_report_warns_of_white_clipped_highlights(tmp_path):
+    """svbrdf.json's clipping report (pipeline.reconstruct) becomes a note beside its map."""
+    sv = random_svbrdf(ry=8, rx=8, k=3, seed=3)
+    sv.extra_maps["clipped_all"] = np.zeros((8, 8), np.float32)
+    sv.extra_maps["clipped_all"][:2] = 0.25
+    sv.metadata = {"clipping": {"threshold": 0.1, "texels_over": 0.25, "max_fraction": 0.25}}
+    page = build_report(save(sv, tmp_path / "sv"), capture=tmp_path / "nowhere")
+    _check(page)
+    assert "25.0 % of the texels clip in every channel" in page
+    assert "clipped_all (viridis)" in page
+    sv.metadata = {"clipping": {"threshold": 0.1, "texels_over": 0.0, "max_fraction": 0.05}}
+    page = build_report(save(sv, tmp_path / "sv2"), capture=tmp_path / "nowhere")
+    assert "clip in every channel" not in page

@@ -114,11 +114,18 @@ def test_quick_validation_writes_its_json_and_pictures(tmp_path, monkeypatch):
     # the chart cannot do better than its span: no material beats its floor
     for m in mats.values():
         assert m["whole"] >= m["span_floor"] * (1 - 1e-6)
+        assert 0 <= m["clipped_all"] <= 1
+    # the quick target's polished iron clips white (every channel), its matte paints never
+    assert mats["iron-polished"]["clipped_all"] > 0
+    assert min(m["clipped_all"] for m in mats.values()) == 0
     sm = quick["paper"]["summary"]
     assert sm["observed"]["average"] >= sm["span_floor_observed"]["average"]
     assert (out / "fig8.png").stat().st_size > 10_000
     assert (out / "worst.png").stat().st_size > 10_000
     assert res["headline"] == {"case": "quick", "variant": "paper"}
+    # the environment the figures were measured in
+    env = res["environment"]
+    assert env["packages"]["numpy"] == np.__version__ and env["cpu_count"] >= 1
     # a rerun reuses the cached capture
     stamp = (out / "captures" / "quick" / "validation-case.json").stat().st_mtime_ns
     r = CliRunner().invoke(main, ["validate", "--quick", "-o", str(out), "--no-progress"])

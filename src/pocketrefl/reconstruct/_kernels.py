@@ -432,6 +432,32 @@ def clipped_values(Rin, sat, out, kind):
                     kind[p, t, c] = 1 if x >= CLIP_NEAR * top else 2
 
 
+@pjit
+def count_clipped_all(Rin, sat, out):
+    """Per pixel, the flagged frames at which every channel is clipped: ``out`` (P,) int64.
+
+    The rule of :func:`clipped_values`: a flagged (p, t) whose three channels are finite, its
+    brightest > 0 and the other two within CLIP_NEAR of it. No channel measures the sample
+    there (a white highlight), so only a lower bound on it is known.
+    """
+    P = Rin.shape[0]
+    T = Rin.shape[1]
+    for p in prange(P):
+        n = 0
+        for t in range(T):
+            if sat[p, t] == 0:
+                continue
+            x0 = np.float64(Rin[p, t, 0])
+            x1 = np.float64(Rin[p, t, 1])
+            x2 = np.float64(Rin[p, t, 2])
+            if not (np.isfinite(x0) and np.isfinite(x1) and np.isfinite(x2)):
+                continue
+            top = max(x0, x1, x2)
+            if top > 0.0 and min(x0, x1, x2) >= CLIP_NEAR * top:
+                n += 1
+        out[p] = n
+
+
 @njit
 def _hinge(XT, rows, u, dcol, scol, Yc, Yk, f_mask, satlist, nsat, act, n):
     """Terms of the objective at the pixel's flagged components, for the model of u.

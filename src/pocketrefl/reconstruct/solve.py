@@ -79,6 +79,11 @@ class SolveResult:
     n_dropped : (...,) int64
         Components t (of T, each dropping all three channels) left out for the chosen
         neighbourhood: saturated/invalid in the pixel or saturated in any member.
+    n_clipped_all : (...,) int64
+        The pixel's flagged components t at which all three channels are clipped (each within
+        0.75 of the brightest, ``_kernels.count_clipped_all``): no channel measures the sample,
+        only a lower bound is known. Where a highlight clips white for a large share of its
+        frames, its peak, and so the specular scale, is not identified by the data.
     """
 
     u0: NDArray[np.float64]
@@ -93,6 +98,7 @@ class SolveResult:
     residual_rms: NDArray[np.float64]
     residual_relative: NDArray[np.float64]
     n_dropped: NDArray[np.int64]
+    n_clipped_all: NDArray[np.int64]
 
     def dense_lobe_weights(self, n_references: int) -> NDArray[np.float64]:
         """Lobe weights scattered over all references: shape ``(..., J)``, rows sum to 1 or 0."""
@@ -354,6 +360,7 @@ def solve_pixels(
     gptr, gidx, fgptr, fgidx = _frame_groups(Bs, nb)
 
     u, best, dcol, scol, res, yty, nvalid = _outputs(P, k)
+    nclip = np.zeros(P, np.int64)
     XT = np.ascontiguousarray(X.T)
     zero_sat = np.zeros((min(CHUNK, max(P, 1)), T), dtype=np.uint8)
     Rc_buf = np.empty((min(CHUNK, max(P, 1)), T, 3))
@@ -373,6 +380,7 @@ def solve_pixels(
             _nonfinite(Rin, sat.view(bool), "R", "R_sat", offset=p0)
         # one GEMM for the projections [a, b_1..b_J]^T r_c of all pixels and channels
         Q = np.matmul(X, Rc)
+        _kernels.count_clipped_all(Rin, sat, nclip[p0:p1])
         Yc, Yk = Yc_buf[: p1 - p0], Yk_buf[: p1 - p0]
         if bounded:
             _kernels.clipped_values(Rin, sat, Yc, Yk)
@@ -406,7 +414,7 @@ def solve_pixels(
         if progress is not None:
             progress(p1 - p0)
 
-    return _result(u, best, dcol, scol, res, yty, nvalid, nb, pix_shape, T)
+    return _result(u, best, dcol, scol, res, yty, nvalid, nclip, nb, pix_shape, T)
 
 
 def _outputs(P: int, k: int) -> tuple[NDArray, ...]:
@@ -423,7 +431,7 @@ def _outputs(P: int, k: int) -> tuple[NDArray, ...]:
     )
 
 
-def _result(u, best, dcol, scol, res, yty, nvalid, nb, pix_shape, T) -> SolveResult:
+def _result(u, best, dcol, scol, res, yty, nvalid, nclip, nb, pix_shape, T) -> SolveResult:
     """The :class:`SolveResult` of the kernel's per-pixel outputs."""
     P = u.shape[0]
     k = nb.shape[1]
@@ -451,6 +459,7 @@ def _result(u, best, dcol, scol, res, yty, nvalid, nb, pix_shape, T) -> SolveRes
         residual_rms=sh(rms),
         residual_relative=sh(rel),
         n_dropped=sh(T - nvalid),
+        n_clipped_all=sh(nclip),
     )
 
 
@@ -524,6 +533,8 @@ def solve_pixels_local(
     if bounded:
         _kernels.clipped_values(Rin, sat, Yc, Yk)
     u, best, dcol, scol, res, yty, nvalid = _outputs(P, k)
+    nclip = np.zeros(P, np.int64)
+    _kernels.count_clipped_all(Rin, sat, nclip)
 
     def run(lo: int, hi: int) -> None:
         numba.set_num_threads(1)  # thread-local: one pixel per call, threads over pixels
@@ -540,4 +551,4 @@ def solve_pixels_local(
     with ThreadPoolExecutor(n_threads) as pool:
         for f in [pool.submit(run, lo, hi) for lo, hi in zip(edges[:-1], edges[1:], strict=True)]:
             f.result()
-    return _result(u, best, dcol, scol, res, yty, nvalid, nb, (P,), T)
+    return _result(u, best, dcol, scol, res, yty, nvalid, nclip, nb, (P,), T)

@@ -164,6 +164,14 @@ def _residual(sv: SVBRDF) -> str:
     )
     if "confidence" not in sv.extra_maps:
         text += '<p class="note">This SVBRDF has no confidence map.</p>'
+    clip = sv.metadata.get("clipping") or {}
+    if clip.get("texels_over", 0) > 0:
+        text += (
+            f'<p class="note">{100 * clip["texels_over"]:.1f} % of the texels clip in every '
+            f"channel in at least {100 * clip['threshold']:g} % of the frames (up to "
+            f"{100 * clip['max_fraction']:.0f} %, map clipped_all): their highlight's peak is "
+            "not measured, so their specular scale is uncertain.</p>"
+        )
     if finite.size:
         fig, ax = plt.subplots(figsize=(4, 2.2))
         ax.hist(finite, bins=40, color="C1")

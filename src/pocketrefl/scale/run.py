@@ -100,6 +100,8 @@ def _manifest(capture_json: Path, resolution: Any, tile_size: int, params: TileP
         "version": __version__,
         # how the stored samples are made: a work folder of another scheme starts afresh
         "samples": SAMPLES_SCHEME,
+        # what a tile's file holds: tiles written by a version with other fields start afresh
+        "tile_fields": list(_FIELDS),
     }
 
 

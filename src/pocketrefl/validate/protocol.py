@@ -297,9 +297,15 @@ def evaluate(
     whole = material_errors(sv, gt)
     e80 = {e.name: e.mean for e in material_errors(sv, gt, max_angle_deg=80)}
     obs = observed.errors(sv)
+    clip_map = sv.extra_maps.get("clipped_all")
+    idx = gt.at_texels(sv.resolution, erode=1) if clip_map is not None else None
     per = {}
     for e in whole:
         s_true, s_est = _lum(e.specular_true), _lum(e.specular_est)
+        clip = None
+        if idx is not None and e.name in gt.names:
+            sel = idx == gt.names.index(e.name)
+            clip = float(clip_map[sel].mean()) if sel.any() else None
         per[e.name] = {
             "whole": e.mean,
             "theta80": e80.get(e.name),
@@ -313,6 +319,8 @@ def evaluate(
             "specular_true": e.specular_true.tolist(),
             "specular_est": e.specular_est.tolist(),
             "specular_bias": (s_est - s_true) / s_true if s_true > 0.01 else None,
+            # share of the frames clipped in every channel (mean over the material's texels)
+            "clipped_all": clip,
         }
     per = {k: v for k, v in per.items() if k != "border"}
     return {"summary": summarize(per), "materials": per}
@@ -343,6 +351,61 @@ def summarize(per: dict[str, dict[str, Any]]) -> dict[str, Any]:
 
 
 # -- the run --------------------------------------------------------------------------------
+
+
+#: Packages whose versions the JSON records (the figures depend on their rounding: README).
+ENV_PACKAGES = ("numpy", "scipy", "numba", "llvmlite", "opencv-python-headless", "av")
+
+
+def environment() -> dict[str, Any]:
+    """The machine and the package versions a run's figures were measured with.
+
+    The paper's method on the clipped metals is sensitive to rounding (its DTW paths through
+    their saturated runs): the same capture and code gave other figures in another
+    environment, so every JSON says which one it was (README, *Validation*).
+    """
+    import platform
+    from importlib import metadata
+
+    from .. import __version__
+
+    versions = {}
+    for name in ENV_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    cpu, flags = _cpu()
+    return {
+        "pocketrefl": __version__,
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "processor": cpu,
+        "vector_extensions": flags,
+        "cpu_count": os.cpu_count(),
+        "packages": versions,
+    }
+
+
+def _cpu() -> tuple[str, list[str] | None]:
+    """The CPU's model name and its vector extensions (from /proc/cpuinfo on Linux; else what
+    platform knows, and None)."""
+    import platform
+
+    name, flags = platform.processor() or platform.machine(), None
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                key, _, value = line.partition(":")
+                if key.strip() == "model name":
+                    name = value.strip()
+                elif key.strip() == "flags":
+                    flags = sorted(f for f in value.split() if f.startswith(("avx", "fma")))
+                if flags is not None and name:
+                    break
+    except OSError:
+        pass
+    return name, flags
 
 
 def _headline(case: Case) -> str:
@@ -437,6 +500,7 @@ def run_validation(
         observed=head["observed"],
         theta80=head["theta80"],
         timings=timings.as_dict(),
+        environment=environment(),
     )
     fig8(result, out / "fig8.png")
     if worst_pick is not None:
