@@ -373,10 +373,11 @@ def pixel_colours(r, sat, n_colour, lum, lo_idx, lo_val, hi_idx, hi_val, dcol, s
 
 
 @pjit
-def prepare_chunk(Rin, sat, Rc):
+def prepare_chunk(Rin, sat, Rc, nclip):
     """Copy pixel samples to float64, zeroing saturated components; count non-finite valid ones.
 
-    ``Rin`` (P, T, 3) float32/float64, ``sat`` (P, T) uint8, ``Rc`` (P, T, 3) float64 out.
+    ``Rin`` (P, T, 3) float32/float64, ``sat`` (P, T) uint8, ``Rc`` (P, T, 3) float64 out,
+    ``nclip`` (P,) int64 out: the flagged frames clipped in every channel (:func:`_white`).
     Returns the number of non-finite values outside ``sat`` (0 if the input is clean).
     """
     P = Rin.shape[0]
@@ -384,8 +385,10 @@ def prepare_chunk(Rin, sat, Rc):
     bad = 0
     for p in prange(P):
         nb = 0
+        nw = 0
         for t in range(T):
             if sat[p, t] != 0:
+                nw += _white(Rin, p, t)
                 for c in range(3):
                     Rc[p, t, c] = 0.0
             else:
@@ -395,8 +398,24 @@ def prepare_chunk(Rin, sat, Rc):
                         nb += 1
                         v = 0.0
                     Rc[p, t, c] = v
+        nclip[p] = nw
         bad += nb
     return bad
+
+
+@njit
+def _white(Rin, p, t):
+    """1 if the (flagged) sample is clipped in every channel, else 0: its three channels are
+    finite, the brightest > 0 and the other two within CLIP_NEAR of it (the rule of
+    :func:`clipped_values`). No channel measures the sample there (a white highlight), so only
+    a lower bound on it is known."""
+    x0 = np.float64(Rin[p, t, 0])
+    x1 = np.float64(Rin[p, t, 1])
+    x2 = np.float64(Rin[p, t, 2])
+    if not (np.isfinite(x0) and np.isfinite(x1) and np.isfinite(x2)):
+        return 0
+    top = max(x0, x1, x2)
+    return 1 if top > 0.0 and min(x0, x1, x2) >= CLIP_NEAR * top else 0
 
 
 @pjit
@@ -430,32 +449,6 @@ def clipped_values(Rin, sat, out, kind):
                 if np.isfinite(x):
                     out[p, t, c] = x
                     kind[p, t, c] = 1 if x >= CLIP_NEAR * top else 2
-
-
-@pjit
-def count_clipped_all(Rin, sat, out):
-    """Per pixel, the flagged frames at which every channel is clipped: ``out`` (P,) int64.
-
-    The rule of :func:`clipped_values`: a flagged (p, t) whose three channels are finite, its
-    brightest > 0 and the other two within CLIP_NEAR of it. No channel measures the sample
-    there (a white highlight), so only a lower bound on it is known.
-    """
-    P = Rin.shape[0]
-    T = Rin.shape[1]
-    for p in prange(P):
-        n = 0
-        for t in range(T):
-            if sat[p, t] == 0:
-                continue
-            x0 = np.float64(Rin[p, t, 0])
-            x1 = np.float64(Rin[p, t, 1])
-            x2 = np.float64(Rin[p, t, 2])
-            if not (np.isfinite(x0) and np.isfinite(x1) and np.isfinite(x2)):
-                continue
-            top = max(x0, x1, x2)
-            if top > 0.0 and min(x0, x1, x2) >= CLIP_NEAR * top:
-                n += 1
-        out[p] = n
 
 
 @njit

@@ -81,7 +81,7 @@ class SolveResult:
         neighbourhood: saturated/invalid in the pixel or saturated in any member.
     n_clipped_all : (...,) int64
         The pixel's flagged components t at which all three channels are clipped (each within
-        0.75 of the brightest, ``_kernels.count_clipped_all``): no channel measures the sample,
+        0.75 of the brightest, ``_kernels.prepare_chunk``): no channel measures the sample,
         only a lower bound is known. Where a highlight clips white for a large share of its
         frames, its peak, and so the specular scale, is not identified by the data.
     """
@@ -376,11 +376,10 @@ def solve_pixels(
         else:
             sat = np.ascontiguousarray(Rs[p0:p1]).view(np.uint8)
         Rc = Rc_buf[: p1 - p0]
-        if _kernels.prepare_chunk(Rin, sat, Rc):
+        if _kernels.prepare_chunk(Rin, sat, Rc, nclip[p0:p1]):
             _nonfinite(Rin, sat.view(bool), "R", "R_sat", offset=p0)
         # one GEMM for the projections [a, b_1..b_J]^T r_c of all pixels and channels
         Q = np.matmul(X, Rc)
-        _kernels.count_clipped_all(Rin, sat, nclip[p0:p1])
         Yc, Yk = Yc_buf[: p1 - p0], Yk_buf[: p1 - p0]
         if bounded:
             _kernels.clipped_values(Rin, sat, Yc, Yk)
@@ -520,7 +519,8 @@ def solve_pixels_local(
     if Rin.dtype not in (np.float32, np.float64):
         Rin = Rin.astype(np.float64)
     Rc = np.empty((P, T, 3))
-    if _kernels.prepare_chunk(Rin, sat, Rc):
+    nclip = np.zeros(P, np.int64)
+    if _kernels.prepare_chunk(Rin, sat, Rc, nclip):
         _nonfinite(Rin, sat.view(bool), "R", "R_sat")
     X = np.empty((P, J + 1, T))
     X[:, 0] = aa
@@ -533,8 +533,6 @@ def solve_pixels_local(
     if bounded:
         _kernels.clipped_values(Rin, sat, Yc, Yk)
     u, best, dcol, scol, res, yty, nvalid = _outputs(P, k)
-    nclip = np.zeros(P, np.int64)
-    _kernels.count_clipped_all(Rin, sat, nclip)
 
     def run(lo: int, hi: int) -> None:
         numba.set_num_threads(1)  # thread-local: one pixel per call, threads over pixels
