@@ -42,6 +42,8 @@ import sys
 import time
 from pathlib import Path
 
+from pocketrefl.validate.protocol import environment
+
 HERE = Path(__file__).resolve().parent
 
 
@@ -198,6 +200,8 @@ def main(argv: list[str] | None = None) -> dict:
             "cpu_count": os.cpu_count(),
             "processor": platform.processor() or platform.machine(),
             "python": platform.python_version(),
+            # CPU model, vector extensions, package versions (the DTW's speed depends on them)
+            "environment": environment(),
             "load_average_before": list(load0),
             "load_average_after": list(load1),
         },
