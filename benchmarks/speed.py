@@ -42,7 +42,7 @@ import sys
 import time
 from pathlib import Path
 
-from pocketrefl.validate.protocol import environment
+from pocketrefl._shared.environment import environment
 
 HERE = Path(__file__).resolve().parent
 

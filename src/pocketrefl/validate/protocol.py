@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from .._shared.environment import environment
 from .._shared.errors import InputError
 from .._shared.io import write_json_atomic
 from .._shared.progress import Timings, console
@@ -351,61 +352,6 @@ def summarize(per: dict[str, dict[str, Any]]) -> dict[str, Any]:
 
 
 # -- the run --------------------------------------------------------------------------------
-
-
-#: Packages whose versions the JSON records (the figures depend on their rounding: README).
-ENV_PACKAGES = ("numpy", "scipy", "numba", "llvmlite", "opencv-python-headless", "av")
-
-
-def environment() -> dict[str, Any]:
-    """The machine and the package versions a run's figures were measured with.
-
-    The paper's method on the clipped metals is sensitive to rounding (its DTW paths through
-    their saturated runs): the same capture and code gave other figures in another
-    environment, so every JSON says which one it was (README, *Validation*).
-    """
-    import platform
-    from importlib import metadata
-
-    from .. import __version__
-
-    versions = {}
-    for name in ENV_PACKAGES:
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = None
-    cpu, flags = _cpu()
-    return {
-        "pocketrefl": __version__,
-        "python": platform.python_version(),
-        "machine": platform.machine(),
-        "processor": cpu,
-        "vector_extensions": flags,
-        "cpu_count": os.cpu_count(),
-        "packages": versions,
-    }
-
-
-def _cpu() -> tuple[str, list[str] | None]:
-    """The CPU's model name and its vector extensions (from /proc/cpuinfo on Linux; else what
-    platform knows, and None)."""
-    import platform
-
-    name, flags = platform.processor() or platform.machine(), None
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
-            for line in fh:
-                key, _, value = line.partition(":")
-                if key.strip() == "model name":
-                    name = value.strip()
-                elif key.strip() == "flags":
-                    flags = sorted(f for f in value.split() if f.startswith(("avx", "fma")))
-                if flags is not None and name:
-                    break
-    except OSError:
-        pass
-    return name, flags
 
 
 def _headline(case: Case) -> str:
