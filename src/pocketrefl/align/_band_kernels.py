@@ -127,8 +127,8 @@ def dtw_band_lanes(p3, q3, match_only, lam, lo, hi, off, E, ins, kdel, eleft, ed
     """Banded ``_dtw_lanes``: L pixels in lock-step over the rows lo..hi; lane index last.
 
     q3 (m, L) float64, match_only (m, L) uint8, lo / hi (n,) int64 a repaired band, off (n+1,)
-    its ragged offsets, scratch E (m, L) float64, ins (m, L) and kdel (L,) integer (int32 in
-    the kernels), eleft, ediag (L,),
+    its ragged offsets, scratch E (m, L) float64, ins (m, L) and kdel (L,) counters (float64
+    in the kernels, see ``cell_lanes``), eleft, ediag (L,),
     output pred (>= off[n], L) uint8. The total cost of lane l is left in E[m-1, l].
     """
     n = p3.shape[0]
@@ -231,8 +231,8 @@ def dtw_band_pair(p3, q, centre, width, use_tau, tau, lam, path_i, path_j, lo, h
     q3L = q3.reshape((m, 1)).copy()
     moL = mo.reshape((m, 1)).copy()
     E = np.empty((m, 1))
-    ins = np.empty((m, 1), np.int64)
-    kdel = np.empty(1, np.int64)
+    ins = np.empty((m, 1))
+    kdel = np.empty(1)
     eleft = np.empty(1)
     ediag = np.empty(1)
     pred = np.empty((S, 1), np.uint8)
@@ -362,8 +362,8 @@ def _band_range(
     q3buf = np.empty(m * L)
     mobuf = np.empty(m * L, np.uint8)
     Ebuf = np.empty(m * L)
-    insbuf = np.empty(m * L, np.int32)
-    kdel = np.empty(L, np.int32)
+    insbuf = np.empty(m * L)
+    kdel = np.empty(L)
     eleft = np.empty(L)
     ediag = np.empty(L)
     q3 = np.empty(m)

@@ -9,8 +9,8 @@ Indices here are 0-based: cell (i, j) is the paper's (i + 1, j + 1); the paper's
 column 0 are the implicit values "infinite" and the origin E[-1, -1] = 0.
 
 Memory per sequence pair: one uint8 predecessor per cell (n * m bytes), one rolling row of E
-(float64) and one rolling row of insertion counters (int64; int32 in the lane kernels), both of
-length m; the deletion counter runs along the row as a scalar. E and the insertion counters are
+(float64) and one rolling row of insertion counters (int64; float64 holding the same integers
+in the lane kernels, see :func:`cell_lanes`), both of length m; the deletion counter runs along the row as a scalar. E and the insertion counters are
 updated in place: the value above (i - 1, j) is read before it is overwritten and carried as the
 next cell's diagonal.
 
@@ -292,10 +292,17 @@ def cell_lanes(L, pi, lam, Ej, insj, q3j, moj, predij, ediag, eleft, kdel):
     (i, j-1); ``moj``: match-only flags of source sample j; ``predij``: chosen step (0 match,
     1 insertion, 2 deletion). Ties prefer match, then insertion, then deletion.
 
-    The counters may be any integer type that holds n + m (the lane kernels use int32: half
-    the memory traffic of int64, the same values). The step code is formed arithmetically
-    (2 td + (ti and not td)) and the counters by selects: no short-circuit branch is left in
-    the lane loop. On one 64-lane group of the full-frame benchmark capture that measured
+    The counters may be of any type that holds the integers up to n + m exactly; the lane
+    kernels use float64. With integer counters ``lam * ki`` needs an integer-to-double
+    conversion per lane, and AVX2 has no packed int64 -> double instruction (AVX-512DQ has):
+    LLVM then converted the lanes one by one (vpextrq + scalar vcvtsi2sd, 8 per 4 lanes). With
+    float64 counters the whole cell is packed arithmetic. On an AMD EPYC with AVX2 only (one
+    core, 900 x 900, 80 lanes) that measured 0.37 -> 0.73 G lane-cells/s, and 0.28 -> 0.45 G
+    cells/s for the whole ``align_batch`` (benchmarks/dtw.py --quick), with bit-identical E,
+    codes and paths (every counter value is an integer below 2^53).
+
+    The step code is formed arithmetically (2 td + (ti and not td)) and the counters by
+    selects: no short-circuit branch is left in the lane loop. On one 64-lane group of the full-frame benchmark capture that measured
     0.82 -> 1.0 G cells/s (one core, best of 12), and 1.0-1.15x on a whole 129 x 129 tile's
     ``align_grid``, with bit-identical E, codes and paths.
     """
@@ -326,8 +333,8 @@ def cell_lanes(L, pi, lam, Ej, insj, q3j, moj, predij, ediag, eleft, kdel):
 def _dtw_lanes(p3, q3, match_only, lam, width, E, ins, kdel, eleft, ediag, pred):
     """``dtw_core`` for LANES pixels in lock-step; arrays carry the lane index last.
 
-    q3 (m, L) float64, match_only (m, L) uint8, E (m, L) float64, ins (m, L) integer (int32
-    in the kernels), scratch kdel (L,) integer, eleft, ediag (L,), pred (n, m, L) uint8. The
+    q3 (m, L) float64, match_only (m, L) uint8, E (m, L) float64, ins (m, L) counters (float64
+    in the kernels), scratch kdel (L,) counters, eleft, ediag (L,), pred (n, m, L) uint8. The
     total cost of lane l is left in E[m-1, l]. Same expressions as ``dtw_core``, with the
     branches turned into selects.
     """
@@ -419,8 +426,8 @@ def _align_range(
     q3buf = np.empty(m * L)
     mobuf = np.empty(m * L, np.uint8)
     Ebuf = np.empty(m * L)
-    insbuf = np.empty(m * L, np.int32)
-    kdel = np.empty(L, np.int32)
+    insbuf = np.empty(m * L)
+    kdel = np.empty(L)
     eleft = np.empty(L)
     ediag = np.empty(L)
     pred_flat = np.empty(n * m, np.uint8)

@@ -10,6 +10,8 @@ Contents
   ``G = A^T A`` (n x n), ``h = A^T y`` and ``yty = y^T y``, minimise ``||y - A u||^2`` over
   ``u >= 0`` without ever touching ``A``. Caller-provided scratch, no allocation.
 * :func:`nnls_gram_batch` -- the same over a batch of problems (``prange``).
+* :func:`project_pixel` / :func:`project_chunk` -- the pixels' projections ``[a, b]^T r`` on
+  the basis (the right-hand sides of Eq. 16), blocked sums in a fixed order.
 * :func:`solve_pixels_kernel` -- Eqs. 14-16 per pixel: colour estimate (Eq. 15), then one joint
   NNLS over the three stacked channels (Eq. 16) for every candidate neighbourhood, whose Gram
   matrix and right-hand side are assembled from one precomputed chart Gram matrix and the pixel's
@@ -50,6 +52,8 @@ BOUND_OVERSHOOT = 1e-3
 # A flagged sample's channels within this fraction of its brightest are taken as clipped too
 # (lower bounds); the dimmer ones as measurements (``clipped_values``).
 CLIP_NEAR = 0.75
+# Frames per partial sum of the projections (``project_pixel``).
+PROJECT_BLOCK = 32
 
 
 @njit
@@ -370,6 +374,53 @@ def pixel_colours(r, sat, n_colour, lum, lo_idx, lo_val, hi_idx, hi_val, dcol, s
         for c in range(3):
             scol[c] = dcol[c]
     return nvalid
+
+
+@njit
+def project_pixel(XT, r, q):
+    """One pixel's projections on the basis: ``q[j, c] = sum_t XT[t, j] r[t, c]``.
+
+    ``XT`` (T, J1) float64 the basis [a, b_1..b_J] transposed, ``r`` (T, 3) float64 the pixel's
+    samples, ``q`` (J1, 3) float64 out. Each sum is blocked: the frames in runs of
+    PROJECT_BLOCK, each run summed in order, the runs' sums added in order (rounding error
+    ~(PROJECT_BLOCK + T / PROJECT_BLOCK) eps instead of T eps for one running sum, which left
+    the Gram-form residual of noise-free pixels above its 1e-7 ||r|| floor). The loop over j is
+    the vectorized one. The result does not depend on a BLAS library's blocking and is the
+    same for a shared basis (:func:`project_chunk`) and a pixel's own (``solve_pixels_local``). On 2,048 pixels x 900 frames x 24 columns it measured 5x faster
+    than numpy's stacked ``matmul`` (one small GEMM per pixel): 12 against 60 ms, 2 threads.
+    """
+    T = XT.shape[0]
+    J1 = XT.shape[1]
+    acc = np.zeros((3, J1))
+    blk = np.empty((3, J1))
+    b0 = blk[0]
+    b1 = blk[1]
+    b2 = blk[2]
+    for t0 in range(0, T, PROJECT_BLOCK):
+        blk[:] = 0.0
+        for t in range(t0, min(T, t0 + PROJECT_BLOCK)):
+            r0 = r[t, 0]
+            r1 = r[t, 1]
+            r2 = r[t, 2]
+            xt = XT[t]
+            for j in range(J1):
+                v = xt[j]
+                b0[j] += v * r0
+                b1[j] += v * r1
+                b2[j] += v * r2
+        for c in range(3):
+            for j in range(J1):
+                acc[c, j] += blk[c, j]
+    for j in range(J1):
+        for c in range(3):
+            q[j, c] = acc[c, j]
+
+
+@pjit
+def project_chunk(XT, Rc, Q):
+    """:func:`project_pixel` for every pixel of ``Rc`` (P, T, 3) against one basis; Q (P, J1, 3)."""
+    for p in prange(Rc.shape[0]):
+        project_pixel(XT, Rc[p], Q[p])
 
 
 @pjit

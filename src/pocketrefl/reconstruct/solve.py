@@ -364,6 +364,7 @@ def solve_pixels(
     XT = np.ascontiguousarray(X.T)
     zero_sat = np.zeros((min(CHUNK, max(P, 1)), T), dtype=np.uint8)
     Rc_buf = np.empty((min(CHUNK, max(P, 1)), T, 3))
+    Q_buf = np.empty((Rc_buf.shape[0], J + 1, 3))
     Yc_buf = np.empty((min(CHUNK, max(P, 1)) if bounded else 0, T, 3))
     Yk_buf = np.empty(Yc_buf.shape, np.uint8)
     for p0 in range(0, P, CHUNK):
@@ -378,8 +379,9 @@ def solve_pixels(
         Rc = Rc_buf[: p1 - p0]
         if _kernels.prepare_chunk(Rin, sat, Rc, nclip[p0:p1]):
             _nonfinite(Rin, sat.view(bool), "R", "R_sat", offset=p0)
-        # one GEMM for the projections [a, b_1..b_J]^T r_c of all pixels and channels
-        Q = np.matmul(X, Rc)
+        # the projections [a, b_1..b_J]^T r_c of all pixels and channels
+        Q = Q_buf[: p1 - p0]
+        _kernels.project_chunk(XT, Rc, Q)
         Yc, Yk = Yc_buf[: p1 - p0], Yk_buf[: p1 - p0]
         if bounded:
             _kernels.clipped_values(Rin, sat, Yc, Yk)
@@ -527,7 +529,7 @@ def solve_pixels_local(
     X[:, 1:] = Ba
     G = np.matmul(X, X.transpose(0, 2, 1))
     MF = np.ascontiguousarray(G[:, rows[:, :, None], rows[:, None, :]])
-    Q = np.matmul(X, Rc)
+    Q = np.empty((P, J + 1, 3))
     Yc = np.empty((P if bounded else 0, T, 3))
     Yk = np.empty(Yc.shape, np.uint8)
     if bounded:
@@ -538,8 +540,10 @@ def solve_pixels_local(
         numba.set_num_threads(1)  # thread-local: one pixel per call, threads over pixels
         for p in range(lo, hi):
             q = slice(p, p + 1)
+            XT = np.ascontiguousarray(X[p].T)
+            _kernels.project_pixel(XT, Rc[p], Q[p])
             _kernels.solve_pixels_kernel(
-                np.ascontiguousarray(X[p].T), nb, MF[p], smask, sptr, sidx, gptr, gidx,
+                XT, nb, MF[p], smask, sptr, sidx, gptr, gidx,
                 fgptr, fgidx, Rc[q], sat[q], Q[q], n_colour, bool(prune), Yc[q], Yk[q], bounded,
                 u[q], best[q], dcol[q], scol[q], res[q], yty[q], nvalid[q],
             )  # fmt: skip
