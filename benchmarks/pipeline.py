@@ -41,6 +41,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from pocketrefl._shared.memory import reuse_freed_memory
 from pocketrefl.align.dtw import align_batch
 from pocketrefl.pipeline import reconstruct
 from pocketrefl.reconstruct.solve import solve_pixels
@@ -148,7 +149,19 @@ def _load_nnls_bench():
 
 
 def _kernels(diag: dict, n_px: int, n_scipy: int, repeat: int) -> dict:
-    """DTW and NNLS figures on ``n_px`` real target sequences of the pipeline's run."""
+    """DTW and NNLS figures on ``n_px`` real target sequences of the pipeline's run.
+
+    Timed, ours and the peers alike, under the memory setting ``reconstruct`` runs its kernels
+    in (:func:`pocketrefl._shared.memory.reuse_freed_memory`): freed memory stays with malloc
+    for the next call. Otherwise every call of ``align_batch`` faults its predecessor scratch
+    (~65 MB per thread) in again, which the pipeline never does; on 256 texels that is ~25 %
+    of the call (measured on the AVX2 VM: 0.67-0.71 against 0.88-0.93 G cells/s, 2 threads).
+    """
+    with reuse_freed_memory():
+        return _kernels_timed(diag, n_px, n_scipy, repeat)
+
+
+def _kernels_timed(diag: dict, n_px: int, n_scipy: int, repeat: int) -> dict:
     cal = diag["calibrated"]
     ref = cal.tile_names.index(diag["reference"])
     P = cal.target_match.shape[0]
@@ -229,6 +242,7 @@ def _kernels(diag: dict, n_px: int, n_scipy: int, repeat: int) -> dict:
             "dtaidistance_s": t_dtai,
             "nnls_s": t_solve,
             "scipy_nnls_s": t_scipy,
+            "memory": "reuse_freed_memory",
         },
     }
 
