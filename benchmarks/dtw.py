@@ -32,6 +32,7 @@ import time
 import numba
 import numpy as np
 
+from pocketrefl._shared.environment import environment
 from pocketrefl.align import align_batch, align_grid
 
 
@@ -253,6 +254,7 @@ def main(argv: list[str] | None = None) -> dict:
         "threads": threads,
         "cpu_count": os.cpu_count(),
         "machine": platform.processor() or platform.machine(),
+        "environment": environment(),
         "load_average": list(os.getloadavg()),
         "dtw_serial_cells_per_s": cells / t_serial,
         "dtw_parallel_cells_per_s": cells / t_par,

@@ -41,6 +41,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from pocketrefl._shared.environment import environment
 from pocketrefl._shared.memory import reuse_freed_memory
 from pocketrefl.align.dtw import align_batch
 from pocketrefl.pipeline import reconstruct
@@ -333,6 +334,8 @@ def main(argv: list[str] | None = None) -> dict:
             "load_average_before": list(load0),
             "load_average_after": list(load1),
             "process_ru_maxrss_mb": _maxrss_mb(),
+            # CPU model, vector extensions, package versions (the DTW's speed depends on them)
+            "environment": environment(),
         },
         "note": "wall-clock on a shared machine: contended timings",
     }
