@@ -10,9 +10,9 @@ column 0 are the implicit values "infinite" and the origin E[-1, -1] = 0.
 
 Memory per sequence pair: one uint8 predecessor per cell (n * m bytes), one rolling row of E
 (float64) and one rolling row of insertion counters (int64; float64 holding the same integers
-in the lane kernels, see :func:`cell_lanes`), both of length m; the deletion counter runs along the row as a scalar. E and the insertion counters are
-updated in place: the value above (i - 1, j) is read before it is overwritten and carried as the
-next cell's diagonal.
+in the lane kernels, see :func:`cell_lanes`), both of length m; the deletion counter runs along
+the row as a scalar. E and the insertion counters are updated in place: the value above
+(i - 1, j) is read before it is overwritten and carried as the next cell's diagonal.
 
 Step codes stored in the predecessor matrix: 0 match (from (i-1, j-1)), 1 insertion (from
 (i-1, j), the reference advances alone), 2 deletion (from (i, j-1), the source advances alone).
@@ -302,9 +302,10 @@ def cell_lanes(L, pi, lam, Ej, insj, q3j, moj, predij, ediag, eleft, kdel):
     codes and paths (every counter value is an integer below 2^53).
 
     The step code is formed arithmetically (2 td + (ti and not td)) and the counters by
-    selects: no short-circuit branch is left in the lane loop. On one 64-lane group of the full-frame benchmark capture that measured
-    0.82 -> 1.0 G cells/s (one core, best of 12), and 1.0-1.15x on a whole 129 x 129 tile's
-    ``align_grid``, with bit-identical E, codes and paths.
+    selects: no short-circuit branch is left in the lane loop. On one 64-lane group of the
+    full-frame benchmark capture that measured 0.82 -> 1.0 G cells/s (one core, best of 12),
+    and 1.0-1.15x on a whole 129 x 129 tile's ``align_grid``, with bit-identical E, codes and
+    paths.
     """
     for l in range(L):
         up = Ej[l]

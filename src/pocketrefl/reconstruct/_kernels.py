@@ -386,8 +386,9 @@ def project_pixel(XT, r, q):
     ~(PROJECT_BLOCK + T / PROJECT_BLOCK) eps instead of T eps for one running sum, which left
     the Gram-form residual of noise-free pixels above its 1e-7 ||r|| floor). The loop over j is
     the vectorized one. The result does not depend on a BLAS library's blocking and is the
-    same for a shared basis (:func:`project_chunk`) and a pixel's own (``solve_pixels_local``). On 2,048 pixels x 900 frames x 24 columns it measured 5x faster
-    than numpy's stacked ``matmul`` (one small GEMM per pixel): 12 against 60 ms, 2 threads.
+    same for a shared basis (:func:`project_chunk`) and a pixel's own (``solve_pixels_local``).
+    On 2,048 pixels x 900 frames x 24 columns it measured 3-5x faster than numpy's stacked
+    ``matmul`` (one small GEMM per pixel): 9-14 against 37-60 ms, 2 threads (AVX2 VM).
     """
     T = XT.shape[0]
     J1 = XT.shape[1]
