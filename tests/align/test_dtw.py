@@ -391,6 +391,30 @@ def test_batch_bad_input():
         align_batch(p, np.zeros((0, 6)), np.zeros((0, 6, 3)))
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    size=st.integers(1, 200_000),
+    bad=st.lists(
+        st.tuples(
+            st.floats(0.0, 1.0, exclude_max=True), st.sampled_from([np.nan, np.inf, -np.inf])
+        ),
+        max_size=6,
+    ),
+    double=st.booleans(),
+)
+def test_count_nonfinite_counts_what_isfinite_rejects(size, bad, double):
+    """The parallel finiteness check of the inputs (blocks of 2^16 values) against
+    ``np.isfinite``, with NaN and infinities anywhere, in float32 and float64; huge finite
+    values (whose float64 sum would overflow) are not counted."""
+    from pocketrefl.align import _kernels
+
+    x = np.random.default_rng(size).normal(size=size).astype(np.float64 if double else np.float32)
+    x[::97] = np.finfo(x.dtype).max
+    for at, v in bad:
+        x[int(at * size)] = v
+    assert _kernels.count_nonfinite(x) == np.count_nonzero(~np.isfinite(x))
+
+
 @pytest.mark.parametrize("P", [1, 9, 81, 150, 161])
 def test_batch_results_do_not_depend_on_shares_or_groups(P):
     """align_batch_kernel splits P pixels into ``nchunks`` equal shares and each share into

@@ -155,10 +155,13 @@ def test_lock_step_backtrace_equals_lane_by_lane(data, n, m, lanes, w, match_onl
     p3 = rng.random(n) ** 3
     q3 = np.ascontiguousarray(rng.random((m, lanes)) ** 3)
     mo = (rng.random((m, lanes)) < match_only).astype(np.uint8)
+    barrier = np.empty((m, lanes))
+    for lane in range(lanes):
+        k.match_barrier(np.ascontiguousarray(mo[:, lane]), lane, barrier)
     E, ins = np.empty((m, lanes)), np.empty((m, lanes), np.int64)
     kdel, el, ed = np.empty(lanes, np.int64), np.empty(lanes), np.empty(lanes)
     pred = np.empty((S, lanes), np.uint8)
-    bk.dtw_band_lanes(p3, q3, mo, 0.05, lo, hi, off, E, ins, kdel, el, ed, pred)
+    bk.dtw_band_lanes(p3, q3, barrier, 0.05, lo, hi, off, E, ins, kdel, el, ed, pred)
     PI, PJ = np.empty((lanes, n + m), np.int64), np.empty((lanes, n + m), np.int64)
     h, touched = np.empty(lanes, np.int64), np.empty(lanes, np.bool_)
     k.backtrace_lanes(pred, lanes, lo, hi, off, True, PI, PJ, h, touched)

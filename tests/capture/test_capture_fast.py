@@ -512,3 +512,41 @@ def test_rectifier_agrees_with_cv2_remap(bits):
         borderMode=cv2.BORDER_REPLICATE,
     )  # fmt: skip
     np.testing.assert_allclose(got.reshape(want.shape), want, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("bits", [8, 16])
+def test_window_resample_equals_the_whole_map_rectifier(bits):
+    """A window's samples and clipping flags of many frames (one fused kernel, texel-major, as
+    the tile store reads them) against the whole map's per-frame rectifier and its
+    ``texel_clipped``, bit for bit: frames in any order, repeated, clipping levels that flag
+    none, some and every texel."""
+    from pocketrefl.capture.sample import Rectifier
+
+    rng = np.random.default_rng(40 + bits)
+    top = 2**bits - 1
+    F = 7
+    img = rng.integers(0, top + 1, size=(F, 23, 31, 3)).astype(np.uint8 if bits == 8 else np.uint16)
+    lut = np.sort(rng.random((top + 1, 3)), axis=0).astype(np.float32)
+    yy, xx = np.mgrid[0:37, 0:41].astype(np.float64)  # denser than the image's pixels
+    map_x = -1.2 + xx * (31.9 / 40) + 0.3 * np.sin(yy / 3)
+    map_y = -0.6 + yy * (23.1 / 36) + 0.2 * np.cos(xx / 4)
+    pos = np.array([3, 0, 6, 6, 1, 2], np.int64)
+    for sat in (top, int(np.percentile(img, 97)), 0):
+        rect = Rectifier.from_maps(map_x, map_y, img.shape[1:3], lut, sat)
+        crops = img[:, rect.y0 : rect.y1, rect.x0 : rect.x1]
+        r0, r1, c0, c1 = 5, 30, 2, 39
+        win = rect.window(r0, r1, c0, c1)
+        ya, yb, xa, xb = win.box
+        box = np.ascontiguousarray(crops[:, ya:yb, xa:xb])
+        n = (r1 - r0) * (c1 - c0)
+        out = np.empty((n, pos.size, 3), np.float32)
+        out_sat = np.empty((n, pos.size), bool)
+        win.resample(box, pos, out, out_sat)
+        for t, f in enumerate(pos.tolist()):
+            want, want_sat = rect(crops[f])
+            want = want.reshape(37, 41, 3)[r0:r1, c0:c1].reshape(n, 3)
+            want_sat = want_sat.reshape(37, 41)[r0:r1, c0:c1].ravel()
+            assert _same(out[:, t], want)
+            assert _same(out_sat[:, t], want_sat)
+        if sat == 0:
+            assert out_sat.all()

@@ -42,6 +42,7 @@ from ._kernels import (
     backtrace_lanes,
     cell_lanes,
     dtw_core,
+    match_barrier,
     path_forwards,
     warp_apply,
 )
@@ -123,12 +124,12 @@ def band_offsets(lo, hi, off):
 
 
 @njit
-def dtw_band_lanes(p3, q3, match_only, lam, lo, hi, off, E, ins, kdel, eleft, ediag, pred):
+def dtw_band_lanes(p3, q3, barrier, lam, lo, hi, off, E, ins, kdel, eleft, ediag, pred):
     """Banded ``_dtw_lanes``: L pixels in lock-step over the rows lo..hi; lane index last.
 
-    q3 (m, L) float64, match_only (m, L) uint8, lo / hi (n,) int64 a repaired band, off (n+1,)
-    its ragged offsets, scratch E (m, L) float64, ins (m, L) and kdel (L,) counters (float64
-    in the kernels, see ``cell_lanes``), eleft, ediag (L,),
+    q3 (m, L) float64, barrier (m, L) float64 (the match-only rule, ``match_barrier``), lo / hi
+    (n,) int64 a repaired band, off (n+1,) its ragged offsets, scratch E (m, L) float64, ins
+    (m, L) and kdel (L,) counters (float64 in the kernels, see ``cell_lanes``), eleft, ediag (L,),
     output pred (>= off[n], L) uint8. The total cost of lane l is left in E[m-1, l].
     """
     n = p3.shape[0]
@@ -158,9 +159,9 @@ def dtw_band_lanes(p3, q3, match_only, lam, lo, hi, off, E, ins, kdel, eleft, ed
             Ej = E[j]
             insj = ins[j]
             q3j = q3[j]
-            moj = match_only[j]
+            barj = barrier[j]
             predij = pred[base + j]
-            cell_lanes(L, pi, lam, Ej, insj, q3j, moj, predij, ediag, eleft, kdel)
+            cell_lanes(L, pi, lam, Ej, insj, q3j, barj, predij, ediag, eleft, kdel)
 
 
 @njit
@@ -229,14 +230,15 @@ def dtw_band_pair(p3, q, centre, width, use_tau, tau, lam, path_i, path_j, lo, h
     mo = np.empty(m, np.uint8)
     _prepare_source(q, use_tau, tau, q3, mo)
     q3L = q3.reshape((m, 1)).copy()
-    moL = mo.reshape((m, 1)).copy()
+    barL = np.empty((m, 1))
+    match_barrier(mo, 0, barL)
     E = np.empty((m, 1))
     ins = np.empty((m, 1))
     kdel = np.empty(1)
     eleft = np.empty(1)
     ediag = np.empty(1)
     pred = np.empty((S, 1), np.uint8)
-    dtw_band_lanes(p3, q3L, moL, lam, lo, hi, off, E, ins, kdel, eleft, ediag, pred)
+    dtw_band_lanes(p3, q3L, barL, lam, lo, hi, off, E, ins, kdel, eleft, ediag, pred)
     cost = E[m - 1, 0]
     if not np.isfinite(cost):
         return cost, -1, True
@@ -360,7 +362,7 @@ def _band_range(
     for g in range(g0, g1, gstep):
         L = max(L, -(-(gstart[g + 1] - gstart[g]) // LANE_ROUND) * LANE_ROUND)
     q3buf = np.empty(m * L)
-    mobuf = np.empty(m * L, np.uint8)
+    barbuf = np.empty(m * L)
     Ebuf = np.empty(m * L)
     insbuf = np.empty(m * L)
     kdel = np.empty(L)
@@ -407,7 +409,7 @@ def _band_range(
             predbuf = np.empty(S * Lg, np.uint8)
         pred = predbuf[: S * Lg].reshape((S, Lg))
         q3L = q3buf[: m * Lg].reshape((m, Lg))
-        moL = mobuf[: m * Lg].reshape((m, Lg))
+        barL = barbuf[: m * Lg].reshape((m, Lg))
         EL = Ebuf[: m * Lg].reshape((m, Lg))
         insL = insbuf[: m * Lg].reshape((m, Lg))
         for l in range(Lg):
@@ -415,12 +417,12 @@ def _band_range(
                 _prepare_source(Q[idx[k0 + l]], use_tau, tau, q3, mo)
                 for j in range(m):
                     q3L[j, l] = q3[j]
-                    moL[j, l] = mo[j]
+                match_barrier(mo, l, barL)
             else:
                 for j in range(m):
                     q3L[j, l] = 0.0
-                    moL[j, l] = 0
-        dtw_band_lanes(p3, q3L, moL, lam, lo, hi, off, EL, insL, kdel, eleft, ediag, pred)
+                    barL[j, l] = 0.0
+        dtw_band_lanes(p3, q3L, barL, lam, lo, hi, off, EL, insL, kdel, eleft, ediag, pred)
         backtrace_lanes(pred, cnt, lo, hi, off, True, PI, PJ, hL, tL)
         for l in range(cnt):
             k = idx[k0 + l]

@@ -39,7 +39,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pocketrefl._shared.errors import InputError, ShapeError
-from pocketrefl._shared.validation import finite
 
 from . import _kernels
 
@@ -92,15 +91,16 @@ def _signal(x: ArrayLike, name: str, ndim: int, expected: str) -> NDArray[np.flo
         raise InputError(
             f"{name} is empty", field=name, value=a.shape, hint="Sequences need >= 1 frame"
         )
+    a = np.ascontiguousarray(a)
     _check_finite(a, name)
-    return np.ascontiguousarray(a)
+    return a
 
 
 def _check_finite(a: NDArray[np.floating], name: str) -> None:
-    # Cheap test first (no temporary of a's size): NaN and inf propagate through a float64 sum;
-    # a float32 array cannot overflow it. Fall back to the exact count on failure.
-    if not np.isfinite(np.sum(a, dtype=np.float64)):
-        finite(a, name)
+    # a: C-contiguous float32 / float64; one parallel pass, no temporary (count_nonfinite)
+    bad = _kernels.count_nonfinite(a.reshape(-1))
+    if bad:
+        raise InputError(f"{bad} non-finite value(s) (NaN or inf)", field=name)
 
 
 def _options(

@@ -20,20 +20,28 @@ from .._shared.numba import njit, pjit, prange
 
 
 @njit(inline="always")
-def _bilinear(img, lut, y0, y1, x0, x1, ax, ay, c):
-    """Channel ``c`` of ``img`` (codes) at a texel: its 4 taps through ``lut``, blended.
-
-    ``v00 + ax (v01 - v00)`` along x on both tap rows, then the same along y, in float64,
-    rounded once to float32. Every rectification of the project (a frame, many frames of a
-    window) evaluates this one expression, so they agree bit for bit.
-    """
-    v00 = np.float64(lut[img[y0, x0, c], c])
-    v01 = np.float64(lut[img[y0, x1, c], c])
-    v10 = np.float64(lut[img[y1, x0, c], c])
-    v11 = np.float64(lut[img[y1, x1, c], c])
+def _blend(v00, v01, v10, v11, ax, ay):
+    """``v00 + ax (v01 - v00)`` along x on both tap rows, then the same along y, in float64,
+    rounded once to float32: the one expression of every rectification of the project."""
     top = v00 + ax * (v01 - v00)
     bottom = v10 + ax * (v11 - v10)
     return np.float32(top + ay * (bottom - top))
+
+
+@njit(inline="always")
+def _bilinear(img, lut, y0, y1, x0, x1, ax, ay, c):
+    """Channel ``c`` of ``img`` (codes) at a texel: its 4 taps through ``lut``, blended
+    (:func:`_blend`). Every rectification of the project (a frame, many frames of a window)
+    evaluates this one expression, so they agree bit for bit.
+    """
+    return _blend(
+        np.float64(lut[img[y0, x0, c], c]),
+        np.float64(lut[img[y0, x1, c], c]),
+        np.float64(lut[img[y1, x0, c], c]),
+        np.float64(lut[img[y1, x1, c], c]),
+        ax,
+        ay,
+    )
 
 
 @njit
@@ -51,13 +59,19 @@ def rectify_frame(img, lut, ty0, ty1, tx0, tx1, ax, ay, out):
 
 
 @pjit
-def rectify_frames(box, pos, lut, ty0, ty1, tx0, tx1, ax, ay, out):
-    """``out[p, t]``: :func:`rectify_frame` of texel ``p`` in frame ``box[pos[t]]``.
+def rectify_frames(box, pos, lut, ty0, ty1, tx0, tx1, ax, ay, sat, out, out_sat):
+    """``out[p, t]``, ``out_sat[p, t]``: :func:`rectify_frame` and :func:`texel_clipped` of
+    texel ``p`` in frame ``box[pos[t]]``.
 
     ``box`` (F, h, w, 3) integer codes of the pixels every tap lies in, frame after frame;
-    ``pos`` (T,) int64; the taps as in :func:`rectify_frame`, relative to the box; ``out``
-    (n, T, 3) float32, texel-major. ``prange`` over runs of 64 texels, frames inside: the box
-    rows a run reads stay in cache while its rows of ``out`` are written in order.
+    ``pos`` (T,) int64; the taps as in :func:`rectify_frame`, relative to the box; ``sat`` the
+    clipping code; ``out`` (n, T, 3) float32 and ``out_sat`` (n, T) bool, texel-major.
+    ``prange`` over runs of 64 texels, frames inside: the box rows a run reads stay in cache
+    while its rows of ``out`` are written in order. The flags come from the codes the blend
+    loads anyway: on a 129 x 129 window of the full-frame benchmark map (a box of 54 x 43
+    pixels, 900 frames, 3.7 % of the flags set; 2 threads) 0.13-0.17 s, where the samples
+    alone and then a pass over the frames for the flags, (T, n), and their transposition took
+    0.17-0.23 s (alternated 4 times; the same values and flags).
     """
     n = ty0.shape[0]
     T = pos.shape[0]
@@ -67,10 +81,26 @@ def rectify_frames(box, pos, lut, ty0, ty1, tx0, tx1, ax, ay, out):
         for t in range(T):
             img = box[pos[t]]
             for p in range(r * run, p1):
+                y0 = ty0[p]
+                y1 = ty1[p]
+                x0 = tx0[p]
+                x1 = tx1[p]
+                clip = False
                 for c in range(3):
-                    out[p, t, c] = _bilinear(
-                        img, lut, ty0[p], ty1[p], tx0[p], tx1[p], ax[p], ay[p], c
+                    a00 = img[y0, x0, c]
+                    a01 = img[y0, x1, c]
+                    a10 = img[y1, x0, c]
+                    a11 = img[y1, x1, c]
+                    out[p, t, c] = _blend(
+                        np.float64(lut[a00, c]),
+                        np.float64(lut[a01, c]),
+                        np.float64(lut[a10, c]),
+                        np.float64(lut[a11, c]),
+                        ax[p],
+                        ay[p],
                     )
+                    clip = clip | (a00 >= sat) | (a01 >= sat) | (a10 >= sat) | (a11 >= sat)
+                out_sat[p, t] = clip
 
 
 @njit
@@ -91,18 +121,6 @@ def texel_clipped(crop, ty0, ty1, tx0, tx1, sat, out):
             m[y, x] = crop[y, x, 0] >= sat or crop[y, x, 1] >= sat or crop[y, x, 2] >= sat
     for p in range(out.shape[0]):
         out[p] = m[ty0[p], tx0[p]] or m[ty0[p], tx1[p]] or m[ty1[p], tx0[p]] or m[ty1[p], tx1[p]]
-
-
-@pjit
-def texels_clipped_frames(box, pos, ty0, ty1, tx0, tx1, sat, out):
-    """:func:`texel_clipped` of many frames of one window of the map (``prange`` over frames).
-
-    ``box`` (F, h, w, 3) integer codes: the crop's pixels holding every tap of the window's
-    texels, frame after frame; ``pos`` (T,) int64 the frame of each output row; ``ty0 … tx1``
-    (n,) int64 the texels' taps relative to the box; ``out`` (T, n) bool.
-    """
-    for t in prange(pos.shape[0]):
-        texel_clipped(box[pos[t]], ty0, ty1, tx0, tx1, sat, out[t])
 
 
 @njit

@@ -294,9 +294,9 @@ class WindowRectifier:
     """:class:`Rectifier` of a window of the map, from the crop's pixels that window reads.
 
     ``box`` = (ya, yb, xa, xb): the crop rows and columns holding every tap of the window's
-    texels. :meth:`resample` and :meth:`clipped` take those pixels of many frames and evaluate
-    the window's taps (relative to the box) with the same kernel expressions as the whole
-    map's: the results are the whole map's at those texels, bit for bit.
+    texels. :meth:`resample` takes those pixels of many frames and evaluates the window's taps
+    (relative to the box) with the same kernel expressions as the whole map's: the results are
+    the whole map's at those texels, bit for bit.
     """
 
     def __init__(self, rect: Rectifier, r0: int, r1: int, c0: int, c1: int) -> None:
@@ -311,20 +311,21 @@ class WindowRectifier:
         self.ty0, self.ty1 = rect.ty0[pix] - ya, rect.ty1[pix] - ya
         self.tx0, self.tx1 = rect.tx0[pix] - xa, rect.tx1[pix] - xa
 
-    def resample(self, box: NDArray[Any], pos: NDArray[np.int64], out: NDArray[np.float32]) -> None:
-        """The window's samples of many frames: ``out[:, t]`` (``(n, T, 3)``, texel-major) from
-        the box codes ``box[pos[t]]`` (``box`` ``(F, yb - ya, xb - xa, 3)``)."""
+    def resample(
+        self,
+        box: NDArray[Any],
+        pos: NDArray[np.int64],
+        out: NDArray[np.float32],
+        out_sat: NDArray[np.bool_],
+    ) -> None:
+        """The window's samples and clipping flags of many frames: ``out[:, t]`` (``(n, T, 3)``)
+        and ``out_sat[:, t]`` (``(n, T)``), texel-major, from the box codes ``box[pos[t]]``
+        (``box`` ``(F, yb - ya, xb - xa, 3)``)."""
         r = self.rect
         _kernels.rectify_frames(
-            box, pos, r.lut, self.ty0, self.ty1, self.tx0, self.tx1, self.ax, self.ay, out
-        )
-
-    def clipped(self, box: NDArray[Any], pos: NDArray[np.int64], out: NDArray[np.bool_]) -> None:
-        """The window's clipping flags of many frames: ``out[t]`` from the box codes
-        ``box[pos[t]]`` (``box`` as for :meth:`resample`, ``out`` (T, n))."""
-        _kernels.texels_clipped_frames(
-            box, pos, self.ty0, self.ty1, self.tx0, self.tx1, self.rect.sat, out
-        )
+            box, pos, r.lut, self.ty0, self.ty1, self.tx0, self.tx1, self.ax, self.ay, r.sat,
+            out, out_sat,
+        )  # fmt: skip
 
 
 class _TileSampler:

@@ -799,7 +799,7 @@ def solve_pixels_kernel(
             if nv_pix == 0:
                 continue
             recompute = 2 * nsat > T
-            if not recompute:
+            if not recompute and nsat > 0:
                 # the pixel's own downdate, lower triangle, all J+1 columns
                 for i in range(J1):
                     for j in range(i + 1):
@@ -841,15 +841,22 @@ def solve_pixels_kernel(
                 s0 = sptr[f]
                 s1 = sptr[f + 1]
                 n_both = 0  # saturated in the pixel and in S_F
-                for a in range(s0, s1):
-                    if sat[sidx[a]] != 0:
-                        n_both += 1
+                if nsat > 0:
+                    for a in range(s0, s1):
+                        if sat[sidx[a]] != 0:
+                            n_both += 1
                 nv = T - (s1 - s0) - (nsat - n_both)
                 nvs[f] = nv
                 if nv <= 0:
                     bound[f] = np.inf
                     continue
-                if not recompute:
+                if not recompute and nsat == 0:
+                    # nothing dropped: the block is MF[f] itself (mf - 0.0 is mf bit for bit)
+                    mf = MF[f]
+                    for i in range(n):
+                        for j in range(i + 1):
+                            Mloc[i, j] = mf[i, j]
+                elif not recompute:
                     mf = MF[f]
                     for i in range(n):
                         ri = rows[i]

@@ -299,12 +299,8 @@ class TileStore:
         pos = np.empty(n_keep, dtype=np.int64)  # the stored frame of each output column
         pos[out_col[out_col >= 0]] = np.flatnonzero(out_col >= 0)
         sat = np.empty((n, n_keep), dtype=np.bool_)
-        sat_t = np.empty((n_keep, n), dtype=np.bool_)
-        win.clipped(box, pos, sat_t)
-        sat[:] = sat_t.T
-        del sat_t
         target = np.empty((n, n_keep, 3), dtype=np.float32)
-        win.resample(box, pos, target)  # texel-major, straight from the codes
+        win.resample(box, pos, target, sat)  # texel-major, straight from the codes
         return target, sat
 
     def tile_samples(self, meta: Samples, k: int) -> Samples:
