@@ -274,9 +274,22 @@ def calibrate_rows(
     third = np.float32(1.0 / 3.0)
     one = np.float32(1.0)
     zero = np.float32(0.0)
-    k0 = scale[0]
-    k1 = scale[1]
-    k2 = scale[2]
+    # The per-sample arithmetic runs over the row's 3 T values as one flat loop, with the
+    # per-frame and per-channel factors spread to that length once per call: no branch and
+    # no stride-3 pattern is left in it, so LLVM vectorizes it (8 float32 lanes); the row's
+    # quotients go to a scratch row first because ``cal`` may be ``seq`` itself (a write
+    # over the array being read would send the loop to its scalar version). On a full-frame
+    # tile (16,641 rows of 900 frames, 2 threads) the calibration went 0.133-0.144 ->
+    # 0.118 s, the same outputs bit for bit.
+    T3 = 3 * T
+    offs3 = off_scale.reshape(T3)
+    lam3 = lam.reshape(T3)
+    fv3 = np.empty(T3, dtype=np.bool_)
+    k3 = np.empty(T3, dtype=np.float32)
+    for t in range(T):
+        for c in range(3):
+            fv3[3 * t + c] = frame_valid[t]
+            k3[3 * t + c] = scale[c]
     n_blocks = (P + _ROW_BLOCK - 1) // _ROW_BLOCK
     for blk in prange(n_blocks):
         lum = np.empty(T, dtype=np.float32)
@@ -286,39 +299,32 @@ def calibrate_rows(
         ys = np.empty(2 * n_side, dtype=np.float64)
         small = np.empty(n, dtype=np.float64)
         large = np.empty(n, dtype=np.float64)
+        o3 = np.empty(T3, dtype=np.float32)
+        q3 = np.empty(T3, dtype=np.float32)
+        d3 = np.empty(T3, dtype=np.float32)
         for p in range(blk * _ROW_BLOCK, min(P, (blk + 1) * _ROW_BLOCK)):
-            o0 = off[p, 0]
-            o1 = off[p, 1]
-            o2 = off[p, 2]
             for t in range(T):
-                d0 = seq[p, t, 0] - o0 * off_scale[t, 0]
-                d1 = seq[p, t, 1] - o1 * off_scale[t, 1]
-                d2 = seq[p, t, 2] - o2 * off_scale[t, 2]
+                o3[3 * t] = off[p, 0]
+                o3[3 * t + 1] = off[p, 1]
+                o3[3 * t + 2] = off[p, 2]
+            s3 = seq[p].reshape(T3)
+            for k in range(T3):
+                d = s3[k] - o3[k] * offs3[k]
                 # np.maximum(d, 0): d itself when d >= 0 or NaN
-                if not (d0 >= zero or np.isnan(d0)):
-                    d0 = zero
-                if not (d1 >= zero or np.isnan(d1)):
-                    d1 = zero
-                if not (d2 >= zero or np.isnan(d2)):
-                    d2 = zero
-                if keep_partial:
-                    partial[p, t, 0] = d0
-                    partial[p, t, 1] = d1
-                    partial[p, t, 2] = d2
-                fv = frame_valid[t]
-                if fv:
-                    c0 = d0 / lam[t, 0]
-                    c1 = d1 / lam[t, 1]
-                    c2 = d2 / lam[t, 2]
-                else:
-                    c0 = zero
-                    c1 = zero
-                    c2 = zero
-                cal[p, t, 0] = c0 * k0
-                cal[p, t, 1] = c1 * k1
-                cal[p, t, 2] = c2 * k2
-                y = (c0 + c1 + c2) * third
+                d = d if (d >= zero or d != d) else zero
+                d3[k] = d
+                q3[k] = d / lam3[k] if fv3[k] else zero
+            if keep_partial:
+                pp = partial[p].reshape(T3)
+                for k in range(T3):
+                    pp[k] = d3[k]
+            c3 = cal[p].reshape(T3)
+            for k in range(T3):
+                c3[k] = q3[k] * k3[k]
+            for t in range(T):
+                y = (q3[3 * t] + q3[3 * t + 1] + q3[3 * t + 2]) * third
                 fin = np.isfinite(y)
+                fv = frame_valid[t]
                 s = saturated[p, t]
                 valid[p, t] = fv and fin and not s
                 lum[t] = y if fin else zero
