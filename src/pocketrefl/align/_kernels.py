@@ -374,10 +374,10 @@ def match_barrier(match_only, lane, out):
 def _dtw_lanes(p3, q3, barrier, lam, width, E, ins, kdel, eleft, ediag, pred):
     """``dtw_core`` for LANES pixels in lock-step; arrays carry the lane index last.
 
-    q3 (m, L) float64, barrier (m, L) float64 (the match-only rule, :func:`match_barrier`), E (m, L) float64, ins (m, L) counters (float64
-    in the kernels), scratch kdel (L,) counters, eleft, ediag (L,), pred (n, m, L) uint8. The
-    total cost of lane l is left in E[m-1, l]. Same expressions as ``dtw_core``, with the
-    branches turned into selects.
+    q3 (m, L) float64, barrier (m, L) float64 (the match-only rule, :func:`match_barrier`),
+    E (m, L) float64, ins (m, L) counters (float64 in the kernels), scratch kdel (L,) counters,
+    eleft, ediag (L,), pred (n, m, L) uint8. The total cost of lane l is left in E[m-1, l].
+    Same expressions as ``dtw_core``, with the branches turned into selects.
     """
     n = p3.shape[0]
     m = q3.shape[0]
