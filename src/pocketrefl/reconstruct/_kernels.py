@@ -129,6 +129,92 @@ def ls_lower_bound(G, h, yty, L, v):
 
 
 @njit
+def chart_bound_factors(MF, LC, LCinv, W, Wsq, ok):
+    """Per candidate F, the pixel-independent part of :func:`schur_lower_bound`.
+
+    ``MF`` (S, k+1, k+1): the candidates' Gram blocks ``[[a, b^T], [b, C]]`` (column 0 the
+    diffuse response). Writes the lower Cholesky factor ``LC`` (S, k, k) of ``C`` (the specular
+    members' block), its inverted diagonal ``LCinv`` (S, k), ``W = LC^-1 b`` (S, k), ``Wsq =
+    |W|^2`` (S,) and ``ok`` (S,) uint8: 1 where every squared pivot of ``C`` is above
+    ``PRUNE_PIVOT`` times its diagonal (else the kernel uses :func:`ls_lower_bound`).
+    """
+    S = MF.shape[0]
+    k = MF.shape[1] - 1
+    for f in range(S):
+        ok[f] = 1
+        for a in range(k):
+            for b in range(a + 1):
+                acc = MF[f, a + 1, b + 1]
+                for c in range(b):
+                    acc -= LC[f, a, c] * LC[f, b, c]
+                if a == b:
+                    if not acc > PRUNE_PIVOT * MF[f, a + 1, a + 1]:
+                        ok[f] = 0
+                        break
+                    LC[f, a, a] = np.sqrt(acc)
+                    LCinv[f, a] = 1.0 / LC[f, a, a]
+                else:
+                    LC[f, a, b] = acc * LCinv[f, b]
+            if ok[f] == 0:
+                break
+        if ok[f] == 0:
+            continue
+        ww = 0.0
+        for a in range(k):
+            acc = MF[f, a + 1, 0]
+            for c in range(a):
+                acc -= LC[f, a, c] * W[f, c]
+            W[f, a] = acc * LCinv[f, a]
+            ww += W[f, a] * W[f, a]
+        Wsq[f] = ww
+
+
+@njit
+def schur_lower_bound(mf, LC, LCinv, W, Wsq, dd, ds, ss, h, yty, v):
+    """:func:`ls_lower_bound` of the colour-weighted Gram matrix ``G = [[dd a, ds b^T],
+    [ds b, ss C]]`` of an unflagged pixel, from the candidate's factors of ``C``
+    (:func:`chart_bound_factors`): eliminating the specular block first,
+
+    ``h^T G^-1 h = |v|^2 / ss + (h_0 - ds w.v / ss)^2 / (dd a - ds^2 |w|^2 / ss)``,
+
+    ``v = LC^-1 h_1``, ``w = LC^-1 b``: one triangular solve of order k per pixel and
+    candidate instead of a Cholesky factorisation of order k + 1. The pivots of ``ss C`` are
+    those of ``C`` (checked once per candidate); the last one, the Schur complement of the
+    diffuse column, is checked here against ``PRUNE_PIVOT`` times its diagonal, as
+    :func:`ls_lower_bound` checks its pivots. ``v`` (k,) scratch. Never negative.
+    """
+    k = LC.shape[0]
+    a0 = mf[0, 0]
+    sigma = dd * a0 - ds * ds * Wsq / ss
+    if not (ss > 0.0 and dd * a0 > 0.0 and sigma > PRUNE_PIVOT * (dd * a0)):
+        return 0.0
+    vv = 0.0
+    wv = 0.0
+    for i in range(k):
+        acc = h[i + 1]
+        for c in range(i):
+            acc -= LC[i, c] * v[c]
+        v[i] = acc * LCinv[i]
+        vv += v[i] * v[i]
+        wv += W[i] * v[i]
+    r = h[0] - ds * wv / ss
+    quad = vv / ss + r * r / sigma
+    return max(yty - quad - PRUNE_MARGIN * yty, 0.0)
+
+
+@njit(inline="always")
+def _colour_gram(M, dd, ds, ss, Gf, n):
+    """The colour-weighted Gram matrix of Eq. 16 from the lower triangle of the block ``M``."""
+    Gf[0, 0] = dd * M[0, 0]
+    for i in range(1, n):
+        Gf[i, 0] = ds * M[i, 0]
+        Gf[0, i] = Gf[i, 0]
+        for j in range(1, i + 1):
+            Gf[i, j] = ss * M[i, j]
+            Gf[j, i] = Gf[i, j]
+
+
+@njit
 def gram_residual(G, h, yty, x, n):
     """yty - 2 h.x + x.G x (clipped at 0): the squared residual of x in Gram form."""
     res = yty
@@ -643,6 +729,11 @@ def solve_pixels_kernel(
     XT,
     members,
     MF,
+    LC,
+    LCinv,
+    W,
+    Wsq,
+    fast,
     smask,
     sptr,
     sidx,
@@ -674,6 +765,10 @@ def solve_pixels_kernel(
     members : (S, k) int64, neighbourhood members (0-based references; column ``j+1`` of ``XT``).
     MF : (S, k+1, k+1) float64, ``X_F X_F^T`` over the components valid for neighbourhood F
         (``X_F`` = columns ``[0, members+1]`` of ``XT``): the chart Gram matrix restricted to F.
+    LC, LCinv, W, Wsq, fast : :func:`chart_bound_factors` of ``MF`` (``fast`` its ``ok``):
+        candidate F's bound for a pixel with no flagged sample comes from
+        :func:`schur_lower_bound` where ``fast[f]`` is 1, and its Gram system is then formed
+        only if its NNLS runs (zeros: :func:`ls_lower_bound` and every system formed).
     smask : (S, T) uint8, 1 where some member of F is saturated (the set S_F).
     sptr, sidx : CSR lists of S_F (``sidx[sptr[f]:sptr[f+1]]``).
     gptr, gidx : CSR lists of the frame groups: the frames where some reference is saturated,
@@ -714,7 +809,11 @@ def solve_pixels_kernel(
     stops at the first bound above the best score so far: the candidates left can neither win
     nor tie. The winner is the one the sequential loop over all candidates keeps (least score,
     ties to the earlier candidate), so the outputs are the same bit for bit; on the full-frame
-    capture about 5 of the 21 candidates are solved per pixel.
+    capture about 5 of the 21 candidates are solved per pixel. For a pixel with no flagged
+    sample (the Gram block is then ``MF[f]`` itself) the bound comes from the candidate's
+    precomputed factors of its specular block (:func:`schur_lower_bound`), and only the
+    candidates that reach phase B get their Gram system formed: on a full-frame tile (one
+    thread) 47.3-48.4 -> 39.3-40.3 µs per pixel for the whole ``solve_pixels``, the same results.
 
     Bounds (``bounded``): a clipped sample says the true value is at least the recorded one.
     Each candidate's objective becomes ``||r_V - X_V u||^2 + sum_(t, c) rho(y_tc - m_tc)``
@@ -770,6 +869,8 @@ def solve_pixels_kernel(
         Gb = np.empty((n, n))
         hb = np.empty(n)
         xb = np.empty(n)
+        built = np.empty(S, dtype=np.uint8)
+        vsc = np.empty(n)
         for p in range(blk * BLOCK, min(P, (blk + 1) * BLOCK)):
             r = R[p]
             sat = Rsat[p]
@@ -850,7 +951,10 @@ def solve_pixels_kernel(
                 if nv <= 0:
                     bound[f] = np.inf
                     continue
-                if not recompute and nsat == 0:
+                quick = nsat == 0 and fast[f] != 0
+                if quick:
+                    pass  # nothing dropped: the block is MF[f] itself, formed in phase B
+                elif not recompute and nsat == 0:
                     # nothing dropped: the block is MF[f] itself (mf - 0.0 is mf bit for bit)
                     mf = MF[f]
                     for i in range(n):
@@ -908,19 +1012,24 @@ def solve_pixels_kernel(
                     yty = 0.0
                 Gf = Gs[f]
                 hf = hs[f]
-                # colour-weighted Gram matrix and right-hand side of Eq. 16
-                Gf[0, 0] = dd * Mloc[0, 0]
-                for i in range(1, n):
-                    Gf[i, 0] = ds * Mloc[i, 0]
-                    Gf[0, i] = Gf[i, 0]
-                    for j in range(1, i + 1):
-                        Gf[i, j] = ss * Mloc[i, j]
-                        Gf[j, i] = Gf[i, j]
+                # colour-weighted Gram matrix (phase B forms a quick candidate's) and
+                # right-hand side of Eq. 16
                 hf[0] = dcol[0] * qloc[0, 0] + dcol[1] * qloc[0, 1] + dcol[2] * qloc[0, 2]
                 for i in range(1, n):
                     hf[i] = scol[0] * qloc[i, 0] + scol[1] * qloc[i, 1] + scol[2] * qloc[i, 2]
                 ytys[f] = yty
-                bound[f] = ls_lower_bound(Gf, hf, yty, L, z) / nv if prune else 0.0
+                if quick:
+                    built[f] = 0
+                    lb = 0.0
+                    if prune:
+                        lb = schur_lower_bound(
+                            MF[f], LC[f], LCinv[f], W[f], Wsq[f], dd, ds, ss, hf, yty, vsc
+                        )
+                    bound[f] = lb / nv
+                else:
+                    built[f] = 1
+                    _colour_gram(Mloc, dd, ds, ss, Gf, n)
+                    bound[f] = ls_lower_bound(Gf, hf, yty, L, z) / nv if prune else 0.0
             # B: NNLS in increasing order of the bounds, until a bound exceeds the best score
             # (no later candidate can then win or tie); the winner is the sequential one: the
             # least score, ties to the earlier neighbourhood.
@@ -939,6 +1048,9 @@ def solve_pixels_kernel(
                 nv = nvs[f]
                 if nv <= 0:
                     continue
+                if built[f] == 0:  # a quick candidate: its block is MF[f] (phase A)
+                    _colour_gram(MF[f], dd, ds, ss, Gs[f], n)
+                    built[f] = 1
                 res = nnls_gram_core(Gs[f], hs[f], ytys[f], x, L, z, w, sd, flags, pidx)
                 if bounded and nsat > 0:
                     rows[0] = 0  # this candidate's columns (phase A left the last one's)

@@ -354,6 +354,8 @@ def solve_pixels(
     for f in range(S):
         XF = X[rows[f]][:, smask[f] == 0]
         MF[f] = XF @ XF.T
+    # the candidates' bound factors (the quick lower bound of an unflagged pixel)
+    factors = _bound_factors(MF)
     sptr = np.zeros(S + 1, dtype=np.int64)
     sptr[1:] = np.cumsum(smask.sum(axis=1, dtype=np.int64))
     sidx = np.ascontiguousarray(np.nonzero(smask)[1].astype(np.int64))
@@ -389,6 +391,7 @@ def solve_pixels(
             XT,
             nb,
             MF,
+            *factors,
             smask,
             sptr,
             sidx,
@@ -416,6 +419,22 @@ def solve_pixels(
             progress(p1 - p0)
 
     return _result(u, best, dcol, scol, res, yty, nvalid, nclip, nb, pix_shape, T)
+
+
+def _bound_factors(MF: NDArray[np.float64], use: bool = True) -> tuple[NDArray, ...]:
+    """``(LC, LCinv, W, Wsq, fast)`` of the candidates' Gram blocks ``MF`` (S, k+1, k+1) for
+    ``solve_pixels_kernel`` (:func:`~._kernels.chart_bound_factors`); ``use=False``: the same
+    shapes with ``fast`` all 0 (every bound from the general factorisation)."""
+    S, k1 = MF.shape[0], MF.shape[1]
+    k = k1 - 1
+    LC = np.zeros((S, k, k))
+    LCinv = np.zeros((S, k))
+    W = np.zeros((S, k))
+    Wsq = np.zeros(S)
+    fast = np.zeros(S, dtype=np.uint8)
+    if use:
+        _kernels.chart_bound_factors(np.ascontiguousarray(MF), LC, LCinv, W, Wsq, fast)
+    return LC, LCinv, W, Wsq, fast
 
 
 def _outputs(P: int, k: int) -> tuple[NDArray, ...]:
@@ -535,6 +554,8 @@ def solve_pixels_local(
     if bounded:
         _kernels.clipped_values(Rin, sat, Yc, Yk)
     u, best, dcol, scol, res, yty, nvalid = _outputs(P, k)
+    # every pixel has its own Gram blocks: the kernel's general bound for all of them
+    no_factors = _bound_factors(MF[0] if P else np.zeros((S, k + 1, k + 1)), use=False)
 
     def run(lo: int, hi: int) -> None:
         numba.set_num_threads(1)  # thread-local: one pixel per call, threads over pixels
@@ -543,7 +564,7 @@ def solve_pixels_local(
             XT = np.ascontiguousarray(X[p].T)
             _kernels.project_pixel(XT, Rc[p], Q[p])
             _kernels.solve_pixels_kernel(
-                XT, nb, MF[p], smask, sptr, sidx, gptr, gidx,
+                XT, nb, MF[p], *no_factors, smask, sptr, sidx, gptr, gidx,
                 fgptr, fgidx, Rc[q], sat[q], Q[q], n_colour, bool(prune), Yc[q], Yk[q], bounded,
                 u[q], best[q], dcol[q], scol[q], res[q], yty[q], nvalid[q],
             )  # fmt: skip
