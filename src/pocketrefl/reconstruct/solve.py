@@ -555,7 +555,7 @@ def solve_pixels_local(
         _kernels.clipped_values(Rin, sat, Yc, Yk)
     u, best, dcol, scol, res, yty, nvalid = _outputs(P, k)
     # every pixel has its own Gram blocks: the kernel's general bound for all of them
-    no_factors = _bound_factors(MF[0] if P else np.zeros((S, k + 1, k + 1)), use=False)
+    no_factors = _bound_factors(np.zeros((S, k + 1, k + 1)), use=False)
 
     def run(lo: int, hi: int) -> None:
         numba.set_num_threads(1)  # thread-local: one pixel per call, threads over pixels
