@@ -301,23 +301,21 @@ def calibrate_rows(
         large = np.empty(n, dtype=np.float64)
         o3 = np.empty(T3, dtype=np.float32)
         q3 = np.empty(T3, dtype=np.float32)
-        d3 = np.empty(T3, dtype=np.float32)
+        dscratch = np.empty(T3, dtype=np.float32)
         for p in range(blk * _ROW_BLOCK, min(P, (blk + 1) * _ROW_BLOCK)):
             for t in range(T):
                 o3[3 * t] = off[p, 0]
                 o3[3 * t + 1] = off[p, 1]
                 o3[3 * t + 2] = off[p, 2]
             s3 = seq[p].reshape(T3)
+            # the differences go straight to ``partial`` when it is kept, else to scratch
+            d3 = partial[p].reshape(T3) if keep_partial else dscratch
             for k in range(T3):
                 d = s3[k] - o3[k] * offs3[k]
                 # np.maximum(d, 0): d itself when d >= 0 or NaN
                 d = d if (d >= zero or d != d) else zero
                 d3[k] = d
                 q3[k] = d / lam3[k] if fv3[k] else zero
-            if keep_partial:
-                pp = partial[p].reshape(T3)
-                for k in range(T3):
-                    pp[k] = d3[k]
             c3 = cal[p].reshape(T3)
             for k in range(T3):
                 c3[k] = q3[k] * k3[k]

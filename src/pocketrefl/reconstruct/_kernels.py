@@ -951,15 +951,10 @@ def solve_pixels_kernel(
                 if nv <= 0:
                     bound[f] = np.inf
                     continue
-                quick = nsat == 0 and fast[f] != 0
-                if quick:
-                    pass  # nothing dropped: the block is MF[f] itself, formed in phase B
-                elif not recompute and nsat == 0:
-                    # nothing dropped: the block is MF[f] itself (mf - 0.0 is mf bit for bit)
-                    mf = MF[f]
-                    for i in range(n):
-                        for j in range(i + 1):
-                            Mloc[i, j] = mf[i, j]
+                # the candidate's Gram block over the valid set: MF[f] itself when nothing is
+                # dropped (the downdate would subtract +0.0 from every entry), else Mloc
+                if nsat == 0:
+                    pass
                 elif not recompute:
                     mf = MF[f]
                     for i in range(n):
@@ -1018,7 +1013,7 @@ def solve_pixels_kernel(
                 for i in range(1, n):
                     hf[i] = scol[0] * qloc[i, 0] + scol[1] * qloc[i, 1] + scol[2] * qloc[i, 2]
                 ytys[f] = yty
-                if quick:
+                if nsat == 0 and fast[f] != 0:  # quick bound; phase B forms the system
                     built[f] = 0
                     lb = 0.0
                     if prune:
@@ -1028,7 +1023,7 @@ def solve_pixels_kernel(
                     bound[f] = lb / nv
                 else:
                     built[f] = 1
-                    _colour_gram(Mloc, dd, ds, ss, Gf, n)
+                    _colour_gram(MF[f] if nsat == 0 else Mloc, dd, ds, ss, Gf, n)
                     bound[f] = ls_lower_bound(Gf, hf, yty, L, z) / nv if prune else 0.0
             # B: NNLS in increasing order of the bounds, until a bound exceeds the best score
             # (no later candidate can then win or tie); the winner is the sequential one: the
