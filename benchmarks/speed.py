@@ -1,6 +1,7 @@
 """Speed and scale: the pipeline on fixed workloads, its kernels, and bare decoding (the floor).
 
     python benchmarks/speed.py [--quick] [--json FILE] [--capture DIR] [--workloads LIST]
+                               [--runs N]
 
 1. Capture: the default simulated capture, 1280 x 720 px, 900 frames (``--quick``: 640 x 360,
    300 frames), cached in ``benchmarks/.cache/`` (simulated once, in a child process, ~200 s
@@ -12,6 +13,10 @@
    child process** after a JIT warm-up, so each peak memory is that workload's alone: the
    process's resident-set high-water mark (VmHWM after a reset, cross-checked by a 10 ms
    VmRSS sampler; benchmarks/pipeline.py's helpers). Per stage: seconds and pixels per second.
+   ``--runs N`` runs each workload N times, alternating the workloads (a VM's speed drifts by
+   up to 1.3x within an hour): the run of median total is reported (the lower middle one for
+   an even N), with every run's total, their minimum and median; the bare decoding is timed
+   before each round and its median run kept.
 3. Kernels, on ``--pixels`` real calibrated sequences of the 256 x 256 workload
    (benchmarks/pipeline.py's ``_kernels``): the DTW kernel (full search, 1 numba thread and all
    threads) against dtaidistance's C DTW per cell (same sequences, no band), and the batched
@@ -24,7 +29,8 @@
 
 JSON (``--json``): ``workloads`` -> ``"256x256x900"`` (cols x rows x frames of the passes)
 -> ``total_s``, ``stages_s``, ``stage_pixels_per_s``, ``pixels_per_s``, ``peak_mem_mb``,
-``ratio_to_decode``, ``tiles``; ``dtw_cells_per_s`` (1 thread), ``dtw_parallel_cells_per_s``,
+``ratio_to_decode``, ``tiles`` (with ``--runs``: ``runs_total_s``, ``total_s_min``,
+``total_s_median``); ``dtw_cells_per_s`` (1 thread), ``dtw_parallel_cells_per_s``,
 ``dtaidistance_cells_per_s``, ``nnls_us_per_pixel`` (and ``nnls_unpruned_us_per_pixel``: every
 candidate solved), ``scipy_nnls_us_per_pixel``, ``decode_s``.
 Timings on a shared machine are contended: the load average is recorded with them.
@@ -37,6 +43,7 @@ import importlib.util
 import json
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import time
@@ -154,6 +161,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--pixels", type=int, default=256, help="real pixels of the kernel timings")
     ap.add_argument("--scipy-pixels", type=int, default=32, help="pixels of the scipy loop")
     ap.add_argument("--repeat", type=int, default=3, help="kernel timings: best of R")
+    ap.add_argument("--runs", type=int, default=1, help="runs of each workload (median kept)")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--kernels", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--decode", action="store_true", help=argparse.SUPPRESS)
@@ -162,6 +170,8 @@ def main(argv: list[str] | None = None) -> dict:
         print(json.dumps(_child_decode(args) if args.decode else _child_workload(args)))
         return {}
 
+    if args.runs < 1:
+        ap.error(f"--runs must be at least 1, got {args.runs}")
     width, height, n_frames = (640, 360, 300) if args.quick else (1280, 720, 900)
     names = (args.workloads or ("256,512" if args.quick else "256,512,full")).split(",")
     if unknown := [n for n in names if n not in SIZES]:
@@ -173,13 +183,27 @@ def main(argv: list[str] | None = None) -> dict:
 
     load0 = os.getloadavg()
     t_all = time.perf_counter()
-    decode = _run_child(args, ["--decode"])
-    workloads, kernels = {}, None
+    decodes, runs, kernels = [], {n: [] for n in names}, None
+    for r in range(args.runs):  # rounds: every workload once, then again
+        decodes.append(_run_child(args, ["--decode"]))
+        for name in names:
+            kern = name == "256" and r == 0
+            w = _run_child(args, ["--child", name] + (["--kernels"] if kern else []))
+            kernels = w.pop("kernels", kernels)
+            w["ratio_to_decode"] = w["total_s"] / decodes[-1]["decode_s"]
+            runs[name].append(w)
+    decode = sorted(decodes, key=lambda d: d["decode_s"])[(len(decodes) - 1) // 2]
+    workloads = {}
     for name in names:
-        w = _run_child(args, ["--child", name] + (["--kernels"] if name == "256" else []))
-        kernels = w.pop("kernels", kernels)
+        totals = [w["total_s"] for w in runs[name]]
+        w = sorted(runs[name], key=lambda w: w["total_s"])[(len(totals) - 1) // 2]
+        if args.runs > 1:
+            w.update(
+                runs_total_s=totals,
+                total_s_min=min(totals),
+                total_s_median=statistics.median(totals),
+            )
         rows, cols = w["resolution"]
-        w["ratio_to_decode"] = w["total_s"] / decode["decode_s"]
         workloads[f"{cols}x{rows}x{w['frames_used']}"] = w
     load1 = os.getloadavg()
     kern = kernels or {}
@@ -188,6 +212,7 @@ def main(argv: list[str] | None = None) -> dict:
         **{k: v for k, v in kern.items() if k != "kernels"},
         "kernels": kern.get("kernels"),
         "decode_s": decode["decode_s"],
+        **({"decode_runs_s": [d["decode_s"] for d in decodes]} if args.runs > 1 else {}),
         "decode_whole_s": decode["decode_whole_s"],
         "frame_rows": [decode["frame_rows"], decode["frame_height"]],
         "capture": {
@@ -232,6 +257,10 @@ def _print(out: dict) -> None:
             f"{key} ({tiles}): {w['total_s']:.1f} s, {w['pixels_per_s']:,.0f} px/s, peak "
             f"{w['peak_mem_mb']:,.0f} MB, {w['ratio_to_decode']:.1f} x decoding"
         )
+        if "runs_total_s" in w:
+            runs = ", ".join(f"{t:.1f}" for t in w["runs_total_s"])
+            lo, mid = w["total_s_min"], w["total_s_median"]
+            print(f"    runs: {runs} s (min {lo:.1f}, median {mid:.1f})")
         for k, v in w["stages_s"].items():
             rate = w["stage_pixels_per_s"].get(k)
             print(f"    {k:<12s}{v:9.2f} s" + (f"  {rate:14,.0f} px/s" if rate else ""))

@@ -1,9 +1,10 @@
 """estimate_light_path on a small simulated capture (ground truth read here only).
 
 The capture is 320 x 180 px, 200 frames: its chart tiles cover about 30-40 pixels each, so the
-tests render every pixel (``step=1``), about the density of the demo's 1280 x 720 at the default
-``step=4`` (~35 points per tile). Coarser sampling of the tiles biases the path (the sharp
-tiles' robust means are under-sampled), as the prototype found at 1280 x 720 with step 6.
+default step (:func:`auto_step`, at least ``TILE_POINTS`` points a tile) renders every pixel
+(``step=1``), the density of the demo's 1280 x 720 at step 4 (~35 points per tile). Coarser
+sampling of the tiles biases the path (the sharp tiles' robust means are under-sampled), as the
+prototype found at 1280 x 720 with step 6.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import pytest
 
 from pocketrefl._shared.errors import InputError
 from pocketrefl.geometry import LightEstimate, estimate_camera, estimate_light_path
+from pocketrefl.geometry.light import auto_step
 
 STEP = 1
 
@@ -46,7 +48,26 @@ def highlight_band(samples, chart):
 @pytest.fixture(scope="module")
 def fit(small_capture):
     cam = estimate_camera(small_capture.samples, small_capture.chart)
-    return cam, estimate_light_path(small_capture.samples, small_capture.chart, cam, step=STEP)
+    return cam, estimate_light_path(small_capture.samples, small_capture.chart, cam)
+
+
+def test_auto_step_keeps_the_points_per_tile(small_capture, fit):
+    # the same chart imaged at k times the resolution: each tile covers k^2 times the pixels, so
+    # the step that keeps >= TILE_POINTS points a tile is k times as large
+    s, chart = small_capture.samples, small_capture.chart
+    assert auto_step(s, chart) == STEP
+    assert fit[1].step == STEP and fit[1].to_dict()["step"] == STEP
+    H = np.asarray(s.chart_homography, dtype=np.float64)
+    h, w = s.image_shape[:2]
+    for k in (2, 3, 4, 12):
+        # pixel centres at (i + 0.5) / k of the original ones
+        Sk = np.array([[k, 0, 0], [0, k, 0], [0, 0, 1.0]])
+        sk = dataclasses.replace(s, chart_homography=Sk @ H, image_shape=(h * k, w * k, 3))
+        assert auto_step(sk, chart) == k * STEP
+    # a coarser image than this keeps every pixel
+    half = np.diag([0.5, 0.5, 1.0])
+    sh = dataclasses.replace(s, chart_homography=half @ H, image_shape=(h // 2, w // 2, 3))
+    assert auto_step(sh, chart) == 1
 
 
 def test_light_path_matches_ground_truth(small_capture, fit):

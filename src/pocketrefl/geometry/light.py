@@ -33,6 +33,7 @@ three stages from coarse to fine.
 from __future__ import annotations
 
 import contextlib
+import math
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -53,7 +54,14 @@ from . import _kernels
 from .camera import Camera
 from .render import QUADRATURE_NODES, SKIP_TOL, _rule, lobe_widths
 
-__all__ = ["LightEstimate", "estimate_light_path", "DEFAULT_KNOTS", "ends_from_path"]
+__all__ = [
+    "LightEstimate",
+    "estimate_light_path",
+    "auto_step",
+    "DEFAULT_KNOTS",
+    "TILE_POINTS",
+    "ends_from_path",
+]
 
 DEFAULT_KNOTS = (15, 12, 12)
 """B-spline intervals of y(t), z(t) and yaw(t) over a pass (about 2 s each over 900 frames)."""
@@ -71,6 +79,27 @@ GAIN_RANGE = (0.7, 1.4)
 file, a light path that is off): the fit is flagged, and so are the gains of the readings over
 the fitted model (:mod:`pocketrefl.reconstruct.locality`)."""
 _MAX_RESIDUAL_RMS = 2.0
+TILE_POINTS = 35
+"""Points rendered per chart tile at least (median tile; :func:`auto_step`). A sharp tile's
+reading is the mean of a highlight band that moves across it, so the model must sample the tile
+as densely as the sensor does: ~35 points (step 4 at 1280 × 720) fit the path to ~4 / 9 mm in
+y / z on the 640 × 360 hold-out capture, ~9 points (step 4 there) to 21 / 35 mm."""
+
+
+def auto_step(samples: Any, chart: Any, inset: float = TILE_INSET) -> int:
+    """The sampling step of the tiles' pixels that keeps at least :data:`TILE_POINTS` points
+    on the median tile: ``max(1, floor(sqrt(n / TILE_POINTS)))`` for its ``n`` pixels.
+
+    4 for the default chart at 1280 × 720 (~570 pixels a tile), 2 at 640 × 360, 1 at 320 × 180;
+    a 4K capture gets 12, so the fit's cost stays that of ~35 points a tile.
+    """
+    H = np.asarray(samples.chart_homography, dtype=np.float64)
+    shape = tuple(int(v) for v in samples.image_shape[:2])
+    n = [
+        tile_pixels(H, t.rect_mm, inset, image_shape=shape)[0].size
+        for t in [chart.lambertian, *chart.specular]
+    ]
+    return max(1, math.floor(math.sqrt(float(np.median(n)) / TILE_POINTS)))
 
 
 def _robust_mean_axis0(v: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -150,6 +179,8 @@ class LightEstimate:
         Final cost of every stage (passes in order).
     n_points
         Tile sample points rendered (all tiles).
+    step
+        The sampling step of the tiles' pixels those points were taken at (:func:`auto_step`).
     """
 
     ends: NDArray[np.float64]
@@ -171,6 +202,7 @@ class LightEstimate:
     stage_costs: list[float] = field(default_factory=list)
     n_points: int = 0
     tile_names: list[str] = field(default_factory=list)
+    step: int = 0
 
     @property
     def ok(self) -> bool:
@@ -198,6 +230,7 @@ class LightEstimate:
             },
             "n_frames": int(self.ends.shape[0]),
             "n_points": int(self.n_points),
+            "step": int(self.step),
             "nfev": int(self.nfev),
             "renders": int(self.renders),
             "stage_costs": [float(c) for c in self.stage_costs],
@@ -650,7 +683,7 @@ def estimate_light_path(
     camera: Camera,
     *,
     tube_length_mm: float = 600.0,
-    step: int = 4,
+    step: int | None = None,
     fit_roughness: float | None = 0.2,
     z_prior_mm: float | None = 15.0,
     knots: tuple[int, int, int] | float = DEFAULT_KNOTS,
@@ -672,8 +705,9 @@ def estimate_light_path(
     tube_length_mm
         Emitting length of the tube (not observable from the chart; its nominal length).
     step
-        Render every ``step``-th row and column of each tile's sampled pixels (4 at 1280 × 720;
-        coarser steps under-sample the sharp tiles' area average and bias the path).
+        Render every ``step``-th row and column of each tile's sampled pixels; ``None``:
+        :func:`auto_step`, at least :data:`TILE_POINTS` points a tile (4 at 1280 × 720, 2 at
+        640 × 360). Coarser steps under-sample the sharp tiles' area average and bias the path.
     fit_roughness
         Prior σ of one co-fitted log-roughness correction per specular tile (None or 0: the
         chart's roughness is taken as exact).
@@ -700,7 +734,7 @@ def estimate_light_path(
         tiles, or a Lambertian tile that is not lit.
     """
     t0 = time.perf_counter()
-    step = int(step)
+    step = auto_step(samples, chart, inset) if step is None else int(step)
     if step < 1:
         raise InputError("step must be a positive integer", field="step", value=step)
     if not (np.isfinite(tube_length_mm) and tube_length_mm > 0):
@@ -828,4 +862,5 @@ def estimate_light_path(
         stage_costs=costs,
         n_points=int(model.pts.shape[0]),
         tile_names=[t.name for t in model.spec],
+        step=step,
     )
