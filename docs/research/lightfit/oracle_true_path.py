@@ -1,0 +1,51 @@
+"""The local references with the estimated and the TRUE light path: observed and whole errors.
+
+usage: oracle_true_path.py CAPTURE DUMP.pkl LAMBERTIAN.pkl OUT.pkl (dump_inputs.py,
+lambertian_points.py)
+"""
+import sys, pickle, json, dataclasses, numpy as np
+from pathlib import Path
+import pocketrefl.reconstruct.solve as S
+from pocketrefl.reconstruct import locality as L
+from pocketrefl.geometry.render import render_points
+from pocketrefl.geometry.light import _robust_mean_axis0
+from pocketrefl.brdf.split import split
+from pocketrefl.validate.errors import Metric
+cap = Path(sys.argv[1]); D = pickle.load(open(sys.argv[2], "rb")); LP = pickle.load(open(sys.argv[3], "rb"))["lam_pts"]
+refs, R, Rsat, nb, res, picks, brdfs = D["refs"], D["R"], D["Rsat"], D["nb"], D["res"], D["picks"], D["brdfs"]
+light, chart = refs.light, refs.chart
+whole = Metric(chart)
+gtl = json.load(open(cap / "ground_truth/light_path.json"))["frames"]
+true = np.array([[f["p0"], f["p1"]] for f in gtl if f["on"]])
+texels = np.array(sorted({p for _, p, _ in picks}))
+def variant(ends):
+    E, _ = render_points(LP, refs.camera.eye, ends, light.brdf_params, irradiance_only=True)
+    el = _robust_mean_axis0(E)
+    # tile_specular only sets the support threshold: keep the estimate's
+    lt = dataclasses.replace(light, ends=ends, lambertian_irradiance=el)
+    return L.LocalReferences(refs.camera, lt, refs.gains, refs.resolution, chart)
+def evaluate(rf, label):
+    a = np.empty((len(texels), R.shape[1])); B = np.empty((len(texels), len(chart.specular), R.shape[1]))
+    for i, p in enumerate(texels):
+        rr, cc = divmod(int(p), res)
+        ai, Bi = rf.rows(rr, rr + 1, cc, cc + 1)
+        a[i], B[i] = ai[0], Bi[0]
+    L.leave_out_unobserved(B, ~Rsat[texels], rf.support)
+    sr = S.solve_pixels_local(a, B, R[texels], R_sat=Rsat[texels], neighbourhoods=nb, clipped="bound")
+    J = len(chart.specular)
+    x = np.zeros((len(texels), 3, J + 1)); x[:, :, 0] = sr.diffuse
+    for i in range(len(texels)):
+        for mbr, w in zip(sr.members[i], sr.lobe_weights[i]):
+            if mbr >= 0: x[i, :, 1 + mbr] += sr.specular[i] * w
+    pos = {int(p): i for i, p in enumerate(texels)}
+    po, pw = {}, {}
+    for name, p, met in picks:
+        po.setdefault(name, []).append(met.errors(brdfs[name], x[pos[p]][None])[0])
+        pw.setdefault(name, []).append(whole.errors(brdfs[name], x[pos[p]][None])[0])
+    o = np.array([np.mean(v) for v in po.values()]); w = np.array([np.mean(v) for v in pw.values()])
+    print(f"{label:22s} observed {100*o.mean():6.2f} / {100*o.max():7.2f}   whole {100*w.mean():7.1f} / {100*w.max():7.1f}", flush=True)
+    return {k: (float(np.mean(po[k])), float(np.mean(pw[k]))) for k in po}
+out = {"est": evaluate(variant(light.ends), "estimated (auto step)"), "true": evaluate(variant(true), "true path")}
+pickle.dump(out, open(sys.argv[4], "wb"))
+for k in sorted(out["est"], key=lambda k: -abs(out["true"][k][1] - out["est"][k][1]))[:8]:
+    print(f"  {k:26s} obs {100*out['est'][k][0]:6.2f} -> {100*out['true'][k][0]:6.2f}  whole {100*out['est'][k][1]:7.1f} -> {100*out['true'][k][1]:7.1f}")
