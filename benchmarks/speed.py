@@ -190,7 +190,6 @@ def main(argv: list[str] | None = None) -> dict:
             kern = name == "256" and r == 0
             w = _run_child(args, ["--child", name] + (["--kernels"] if kern else []))
             kernels = w.pop("kernels", kernels)
-            w["ratio_to_decode"] = w["total_s"] / decodes[-1]["decode_s"]
             runs[name].append(w)
     decode = sorted(decodes, key=lambda d: d["decode_s"])[(len(decodes) - 1) // 2]
     workloads = {}
@@ -204,6 +203,7 @@ def main(argv: list[str] | None = None) -> dict:
                 total_s_median=statistics.median(totals),
             )
         rows, cols = w["resolution"]
+        w["ratio_to_decode"] = w["total_s"] / decode["decode_s"]
         workloads[f"{cols}x{rows}x{w['frames_used']}"] = w
     load1 = os.getloadavg()
     kern = kernels or {}

@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pocketrefl._shared.errors import InputError, ShapeError
+from pocketrefl._shared.validation import finite
 
 from . import _kernels
 
@@ -97,10 +98,10 @@ def _signal(x: ArrayLike, name: str, ndim: int, expected: str) -> NDArray[np.flo
 
 
 def _check_finite(a: NDArray[np.floating], name: str) -> None:
-    # a: C-contiguous float32 / float64; one parallel pass, no temporary (count_nonfinite)
-    bad = _kernels.count_nonfinite(a.reshape(-1))
-    if bad:
-        raise InputError(f"{bad} non-finite value(s) (NaN or inf)", field=name)
+    # a: C-contiguous float32 / float64; one parallel pass, no temporary (count_nonfinite);
+    # the shared check raises (and words the error) only when something is off
+    if _kernels.count_nonfinite(a.reshape(-1)):
+        finite(a, name)
 
 
 def _options(
