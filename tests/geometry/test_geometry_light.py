@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 
 from pocketrefl._shared.errors import InputError
+from pocketrefl.capture.sample import TILE_INSET
 from pocketrefl.geometry import LightEstimate, estimate_camera, estimate_light_path
-from pocketrefl.geometry.light import auto_step
+from pocketrefl.geometry.light import DATA_WEIGHT, SHARP_ROUGHNESS, _TileModel, auto_step
 
 STEP = 1
 
@@ -57,6 +58,7 @@ def test_auto_step_keeps_the_points_per_tile(small_capture, fit):
     s, chart = small_capture.samples, small_capture.chart
     assert auto_step(s, chart) == STEP
     assert fit[1].step == STEP and fit[1].to_dict()["step"] == STEP
+    assert fit[1].to_dict()["data_weight"] == DATA_WEIGHT
     H = np.asarray(s.chart_homography, dtype=np.float64)
     h, w = s.image_shape[:2]
     for k in (2, 3, 4, 12):
@@ -68,6 +70,34 @@ def test_auto_step_keeps_the_points_per_tile(small_capture, fit):
     half = np.diag([0.5, 0.5, 1.0])
     sh = dataclasses.replace(s, chart_homography=half @ H, image_shape=(h // 2, w // 2, 3))
     assert auto_step(sh, chart) == 1
+
+
+def test_tile_sampling_keeps_the_highlight_time(small_capture, fit):
+    # Every step-th pixel of a tile has its centroid up to half a step off the tile's (the
+    # parity of its rows and columns), so before the points were shifted onto the tile's
+    # centroid the model's highlight crossed a sharp tile up to 0.74 frames off the full
+    # sampling's on this capture (mean 0.12 at steps 2, 3 and 4), and the light fit moved the
+    # path to match (the hold-out case at 640 x 360, simulated without noise: data cost 142
+    # at the TRUE path against 102-119 at the fitted ones; 95 at the true path with the shift,
+    # as with every pixel). Measured with the shift: at most 0.009 at step 2, 0.03 mean.
+    cam, _ = fit
+    s, chart = small_capture.samples, small_capture.chart
+    sharp = [j for j, t in enumerate(chart.specular) if t.brdf.pack()[7] < SHARP_ROUGHNESS]
+
+    def centroid(v):  # the highlight's time: mean frame above half the peak
+        h = v > 0.5 * v.max()
+        t = np.nonzero(h)[0]
+        return float((t * v[h]).sum() / v[h].sum())
+
+    def times(step):
+        rad = _TileModel(cam, chart, s, step, TILE_INSET)(small_capture.ends_gt)[0].sum(-1)
+        return np.array([centroid(rad[j]) for j in sharp])
+
+    full = times(1)
+    shift = np.abs(times(2) - full)
+    assert shift.max() < 0.05, shift
+    for step in (3, 4):
+        assert np.abs(times(step) - full).mean() < 0.06
 
 
 def test_light_path_matches_ground_truth(small_capture, fit):
@@ -85,8 +115,9 @@ def test_light_path_matches_ground_truth(small_capture, fit):
     ey, ez = path_errors(est, small_capture.ends_gt)
     b0, b1 = highlight_band(s, small_capture.chart)
     rms = lambda e: float(np.sqrt(np.mean(e**2)))  # noqa: E731
-    # measured on this capture: y 3.6 / z 4.6 mm rms in the band, 4.3 / 9.4 over the sweep (the
-    # demo at 1280 x 720 x 900: 5.2 / 6.4 and 5.1 / 7.9). Outside the band only broad lobes and
+    # measured on this capture: y 3.9 / z 4.9 mm rms in the band, 3.4 / 7.4 over the sweep
+    # (3.6 / 4.6 and 4.3 / 9.4 at data weight 1; the demo at 1280 x 720 x 900 at weight 1:
+    # 5.2 / 6.4 and 5.1 / 7.9). Outside the band only broad lobes and
     # the smoothness priors fix the path, and the height (the distance along the ray from the
     # chart) is the weakly observed direction, so z is looser.
     assert rms(ey[b0:b1]) < 6.0
@@ -101,12 +132,15 @@ def test_light_path_exposure_ratio_and_gains(small_capture, fit):
     scale = np.median(ratio, axis=0)
     shape = ratio / scale - 1
     # the overall scale of k is that of beta, which the ratios fix only weakly (the ambient is
-    # ~3.5 % of the Lambertian's reading): measured 0.91-0.95 here, 1.09-1.10 on the demo, and
-    # 1.05 with the TRUE geometry on the demo. Its variation over the sweep (auto-exposure and
-    # white balance, a factor 3 here) is recovered to 3.8 % (max).
-    assert np.abs(scale - 1).max() < 0.12
+    # ~3.5 % of the Lambertian's reading; beta is set by the sharp tiles' baseline between
+    # highlights, i.e. by the lobe tails far from the highlight, where only the priors hold
+    # the path): measured 0.79-0.83 here at the default data weight 4 (0.91-0.95 at weight
+    # 1, 0.86-0.90 at 2), 1.09-1.10 on the demo at weight 1 and 1.05 with the TRUE geometry.
+    # Its variation over the sweep (auto-exposure and white balance, a factor 3 here) is
+    # recovered to 3.0 % (max; 3.8 % at weight 1).
+    assert np.abs(scale - 1).max() < 0.25
     assert np.abs(shape).max() < 0.06
-    np.testing.assert_allclose(est.gains, 1.0, atol=0.03)  # measured 0.990-1.013
+    np.testing.assert_allclose(est.gains, 1.0, atol=0.04)  # measured 0.993-1.025
     assert est.residual_rms < 0.15  # measured 0.07
     d = est.to_dict()
     assert d["converged"] and len(d["gains"]) == len(small_capture.chart.specular)
@@ -124,8 +158,9 @@ def test_roughness_error_is_corrected(small_capture, fit):
     sharp = np.array([t.brdf.pack()[7] < 0.05 for t in chart.specular])
     err = est.log_roughness + np.log(factor)
     ey, ez = path_errors(est, small_capture.ends_gt)
-    # measured: the corrections cancel the injected errors to 0.005 (sharp tiles) and 0.044
-    # (all); the path is as good as with the right chart (y 4.7, z 10.4 mm rms). Without the
+    # measured: the corrections cancel the injected errors to 0.006 (sharp tiles) and 0.049
+    # (all); the path is as good as with the right chart (y 3.3, z 7.6 mm rms; 0.005, 0.044,
+    # 4.7 and 10.4 at data weight 1). Without the
     # correction (checked by disabling it) the errors stay at 0.13 and the path is off by
     # 31 / 35 mm rms.
     assert np.abs(err[sharp]).max() < 0.03
@@ -162,6 +197,9 @@ def test_light_path_bad_input(small_capture, fit):
         estimate_light_path(s, chart, cam, knots=(3, 0, 2))
     with pytest.raises(InputError, match="step"):
         estimate_light_path(s, chart, cam, step=0)
+    for bad in (0.0, -1.0, np.nan):
+        with pytest.raises(InputError, match="data_weight"):
+            estimate_light_path(s, chart, cam, data_weight=bad)
 
 
 def test_light_path_flags_a_bad_fit(small_capture, fit):

@@ -1,7 +1,8 @@
 """The local references with the estimated and the TRUE light path: observed and whole errors.
 
-usage: oracle_true_path.py CAPTURE DUMP.pkl LAMBERTIAN.pkl OUT.pkl (dump_inputs.py,
-lambertian_points.py)
+usage: oracle_true_path.py CAPTURE DUMP.pkl LAMBERTIAN.pkl OUT.pkl [ENDS.pkl] (dump_inputs.py,
+lambertian_points.py; ENDS.pkl: more paths, from lightfit_variants.py, evaluated the same way:
+only the path changes, the tiles' roughness corrections and gains stay the dump's)
 """
 import sys, pickle, json, dataclasses, numpy as np
 from pathlib import Path
@@ -46,6 +47,10 @@ def evaluate(rf, label):
     print(f"{label:22s} observed {100*o.mean():6.2f} / {100*o.max():7.2f}   whole {100*w.mean():7.1f} / {100*w.max():7.1f}", flush=True)
     return {k: (float(np.mean(po[k])), float(np.mean(pw[k]))) for k in po}
 out = {"est": evaluate(variant(light.ends), "estimated (auto step)"), "true": evaluate(variant(true), "true path")}
+for k, e in (pickle.load(open(sys.argv[5], "rb")) if len(sys.argv) > 5 else {}).items():
+    d = e.mean(1) - true.mean(1)
+    print(k, "path rms y %.1f z %.1f" % (np.sqrt((d[:, 1]**2).mean()), np.sqrt((d[:, 2]**2).mean())))
+    out[k] = evaluate(variant(e), k[:22])
 pickle.dump(out, open(sys.argv[4], "wb"))
 for k in sorted(out["est"], key=lambda k: -abs(out["true"][k][1] - out["est"][k][1]))[:8]:
     print(f"  {k:26s} obs {100*out['est'][k][0]:6.2f} -> {100*out['true'][k][0]:6.2f}  whole {100*out['est'][k][1]:7.1f} -> {100*out['true'][k][1]:7.1f}")

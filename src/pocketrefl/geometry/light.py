@@ -18,8 +18,10 @@ The path: the tube (length fixed, default 600 mm) has its centre at ``(x_c, y(t)
 its axis at yaw ``ψ(t)`` in the plane Z = const; ``y``, ``z`` and ``ψ`` are cubic B-splines of
 the frame index, ``x_c`` a constant. Weak second-difference smoothing of the spline
 coefficients and a prior on the amplitude of ``z`` (σ ``z_prior_mm``) regularise the one weakly
-observed direction, the distance along the ray from the chart. Optionally one log-roughness
-correction per specular tile is co-fitted (prior σ ``fit_roughness``): the fit is very
+observed direction, the distance along the ray from the chart; the data term weighs
+:data:`DATA_WEIGHT` times its robust noise model against them. Each tile is rendered at every
+``step``-th pixel row and column, the points shifted onto the tile's centroid. Optionally one
+log-roughness correction per specular tile is co-fitted (prior σ ``fit_roughness``): the fit is very
 sensitive to wrong chart roughness, so the spec's roughness is a prior, not the truth.
 
 Solver: :func:`scipy.optimize.least_squares` (trust region reflective). Frames are independent
@@ -60,6 +62,7 @@ __all__ = [
     "auto_step",
     "DEFAULT_KNOTS",
     "TILE_POINTS",
+    "DATA_WEIGHT",
     "ends_from_path",
 ]
 
@@ -79,11 +82,19 @@ GAIN_RANGE = (0.7, 1.4)
 file, a light path that is off): the fit is flagged, and so are the gains of the readings over
 the fitted model (:mod:`pocketrefl.reconstruct.locality`)."""
 _MAX_RESIDUAL_RMS = 2.0
+DATA_WEIGHT = 4.0
+"""Weight of the data term against the priors: the residuals are divided by σ / DATA_WEIGHT
+(σ the robust noise model of :attr:`LightEstimate.residual_rms`, which stays in σ units). σ
+is ~18 times the residual of a good fit (rms 0.055 on the 640 × 360 hold-out capture), so at
+weight 1 the smoothness and height priors outweighed the data along the weakly observed
+direction, the distance along the ray from the chart. Path error on that capture (y / z rms,
+mm): 4.8 / 7.9 at weight 1, 2.8 / 5.6 at 4, 6.1 / 9.7 at 16."""
 TILE_POINTS = 35
 """Points rendered per chart tile at least (median tile; :func:`auto_step`). A sharp tile's
 reading is the mean of a highlight band that moves across it, so the model must sample the tile
-as densely as the sensor does: ~35 points (step 4 at 1280 × 720) fit the path to ~4 / 9 mm in
-y / z on the 640 × 360 hold-out capture, ~9 points (step 4 there) to 21 / 35 mm."""
+as densely as the sensor does: before the points were centred on the tile (and at data weight
+1), ~35 points (step 2 at 640 × 360) fitted the hold-out capture's path to 4.6 / 9.3 mm in
+y / z, ~9 points (step 4 there) to 21 / 35 mm."""
 
 
 def auto_step(samples: Any, chart: Any, inset: float = TILE_INSET) -> int:
@@ -151,9 +162,10 @@ class LightEstimate:
     exposure_ratio
         ``(T, 3)`` ``k_c(t) = v_L,c(t) β_c / (rad_L,c(t) + β_c o_L,c)``: the frame's exposure
         times white balance relative to the light-off frame's. Its overall scale is β's, which
-        the ratios fix only weakly (the ambient is a few % of the readings): within 1.5 %
-        (median) on the demo without the roughness co-fit, 10 % high with it; its variation
-        over the sweep is right to a few %.
+        the ratios fix only weakly (the ambient is a few % of the readings; it is set by the
+        sharp tiles' baseline between highlights): median 5-8 % high on the validation's main
+        capture (1280 × 720; 16-18 % at data weight 1), 17-21 % low on the 320 × 180 test
+        capture (5-9 % at weight 1); its variation over the sweep is right to a few %.
     lambertian_irradiance
         ``(T,)`` E_L(t): robust mean irradiance over the Lambertian tile's points, for I0 = 1.
     tile_specular
@@ -181,6 +193,8 @@ class LightEstimate:
         Tile sample points rendered (all tiles).
     step
         The sampling step of the tiles' pixels those points were taken at (:func:`auto_step`).
+    data_weight
+        The data term's weight against the priors (:data:`DATA_WEIGHT`).
     """
 
     ends: NDArray[np.float64]
@@ -203,6 +217,7 @@ class LightEstimate:
     n_points: int = 0
     tile_names: list[str] = field(default_factory=list)
     step: int = 0
+    data_weight: float = 1.0
 
     @property
     def ok(self) -> bool:
@@ -231,6 +246,7 @@ class LightEstimate:
             "n_frames": int(self.ends.shape[0]),
             "n_points": int(self.n_points),
             "step": int(self.step),
+            "data_weight": float(self.data_weight),
             "nfev": int(self.nfev),
             "renders": int(self.renders),
             "stage_costs": [float(c) for c in self.stage_costs],
@@ -270,7 +286,12 @@ class _TileModel:
             )
             if not keep.any():
                 keep[:] = True
-            p = camera.backproject(np.c_[cc[keep] + 0.5, rr[keep] + 0.5])
+            # The kept lattice's centroid is up to half a step off the tile's (the parity of
+            # its rows and columns): shift the points onto the tile's centroid, or the model's
+            # highlight crosses the tile a fraction of a frame late or early.
+            dr = rr.mean() - rr[keep].mean()
+            dc = cc.mean() - cc[keep].mean()
+            p = camera.backproject(np.c_[cc[keep] + 0.5 + dc, rr[keep] + 0.5 + dr])
             pts.append(p)
             jid.append(np.full(len(p), j - 1, dtype=np.int64))
             self.slices.append(slice(n0, n0 + len(p)))
@@ -585,12 +606,13 @@ def _fit_pass(
     knots: tuple[int, int, int],
     z_prior_mm: float | None,
     rough_prior: float | None,
+    data_weight: float,
     tick: Any,
 ) -> dict[str, Any]:
     J, T, _ = u.shape
     peak = np.array([u[j][valid[j]].max() if valid[j].any() else 1.0 for j in range(J)])
     sigma = 0.01 + 0.02 * peak[:, None, None] + 0.05 * np.abs(u)
-    w = np.where(valid[:, :, None], 1.0 / sigma, 0.0)
+    w = np.where(valid[:, :, None], data_weight / sigma, 0.0)
     tt = np.arange(T, dtype=np.float64)
 
     # -- initialisation: highlight frames of the sharp tiles + a grid over a constant height
@@ -653,7 +675,7 @@ def _fit_pass(
     model.set_log_roughness(lm_final)
     ends = ends_from_path(xc, y, z, yaw, length_mm)
     E, S = model.render(ends)
-    r = f.data_residual(p)
+    r = f.data_residual(p) / data_weight  # in σ units
     return dict(ends=ends, x_c=float(xc), lg=lg, lb=lb, lm=lm_final, E=E, S=S, r=r, w=w,
                 status=int(res.status), nfev=nfev, costs=costs)  # fmt: skip
 
@@ -688,6 +710,7 @@ def estimate_light_path(
     z_prior_mm: float | None = 15.0,
     knots: tuple[int, int, int] | float = DEFAULT_KNOTS,
     inset: float = TILE_INSET,
+    data_weight: float = DATA_WEIGHT,
     progress: bool = False,
 ) -> LightEstimate:
     """Estimate the tube's endpoints per frame from the chart tiles' raw readings.
@@ -717,6 +740,9 @@ def estimate_light_path(
         B-spline intervals of ``(y, z, yaw)`` over each pass, or one knot spacing in frames.
     inset
         The tile inset the samples were taken with (:data:`~pocketrefl.capture.sample.TILE_INSET`).
+    data_weight
+        Weight of the data term against the priors (:data:`DATA_WEIGHT`; 1 weighs the
+        residuals by 1 / σ of the noise model, the fit of earlier versions).
     progress
         Show a progress bar (stderr).
 
@@ -742,6 +768,9 @@ def estimate_light_path(
                          value=tube_length_mm)  # fmt: skip
     rough_prior = float(fit_roughness) if fit_roughness else None
     zp = float(z_prior_mm) if z_prior_mm else None
+    dw = float(data_weight)
+    if not (np.isfinite(dw) and dw > 0):
+        raise InputError("data_weight must be positive", field="data_weight", value=data_weight)
     rows, L = _tile_rows(samples, chart)
     tiles = np.asarray(samples.tiles, dtype=np.float64)
     sat = np.asarray(samples.tiles_saturated, dtype=bool)
@@ -794,7 +823,7 @@ def estimate_light_path(
             model.set_log_roughness(np.zeros(J))
             fit = _fit_pass(
                 model, camera, u[:, cols], valid[:, cols], o, oL, length_mm=tube_length_mm,
-                knots=kn, z_prior_mm=zp, rough_prior=rough_prior,
+                knots=kn, z_prior_mm=zp, rough_prior=rough_prior, data_weight=dw,
                 tick=lambda: bar.advance(task),
             )  # fmt: skip
             ends[cols] = fit["ends"]
@@ -863,4 +892,5 @@ def estimate_light_path(
         n_points=int(model.pts.shape[0]),
         tile_names=[t.name for t in model.spec],
         step=step,
+        data_weight=dw,
     )
