@@ -1,5 +1,5 @@
 """The light fit with other options on one capture: path and exposure-scale error against
-the ground truth; the fitted ends pickled for oracle_ends.py (and the exposure ratios, OUT.kr).
+the ground truth; the fitted ends pickled for oracle_true_path.py (the exposure ratios to OUT.kr).
 
 usage: lightfit_variants.py CAPTURE "dict(step=2);dict(data_weight=1.0);dict(_smooth=0.025)" OUT.pkl
 (``_smooth``: the module's SMOOTHNESS for that variant; 0.1 otherwise)
@@ -7,19 +7,12 @@ usage: lightfit_variants.py CAPTURE "dict(step=2);dict(data_weight=1.0);dict(_sm
 import sys, json, pickle, time
 import numpy as np
 from pathlib import Path
-import pocketrefl.pipeline as PL
+sys.path.insert(0, str(Path(__file__).parent))
+from _samples import samples_and_chart  # noqa: E402
 import pocketrefl.geometry.light as GL
 from pocketrefl.geometry import estimate_camera, estimate_light_path
 cap, variants, out = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
-saved = {}
-def setup(samples, chart, progress):
-    saved.update(samples=samples, chart=chart); raise SystemExit
-PL.locality_setup = setup
-try:
-    PL.reconstruct(cap, None, resolution=(64, 64), progress=False, references="local", clipped="bound")
-except SystemExit:
-    pass
-samples, chart = saved["samples"], saved["chart"]
+samples, chart = samples_and_chart(cap)
 gtl = json.load(open(cap / "ground_truth/light_path.json"))["frames"]
 true = np.array([[f["p0"], f["p1"]] for f in gtl if f["on"]]).mean(1)
 sens = json.load(open(cap / "ground_truth/sensor.json"))["frames"]

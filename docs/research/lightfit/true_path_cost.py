@@ -8,19 +8,12 @@ the highlight-time comparison of the README (data against model at the true path
 import sys, json, pickle, numpy as np, time
 from pathlib import Path
 from scipy.optimize import least_squares
-import pocketrefl.pipeline as PL
+sys.path.insert(0, str(Path(__file__).parent))
+from _samples import samples_and_chart  # noqa: E402
 import pocketrefl.geometry.light as GL
 from pocketrefl.geometry import estimate_camera, estimate_light_path
 cap = Path(sys.argv[1]); step = int(sys.argv[2])
-saved = {}
-def setup(samples, chart, progress):
-    saved.update(samples=samples, chart=chart); raise SystemExit
-PL.locality_setup = setup
-try:
-    PL.reconstruct(cap, None, resolution=(64, 64), progress=False, references="local", clipped="bound")
-except SystemExit:
-    pass
-samples, chart = saved["samples"], saved["chart"]
+samples, chart = samples_and_chart(cap)
 gtl = json.load(open(cap / "ground_truth/light_path.json"))["frames"]
 true = np.array([[f["p0"], f["p1"]] for f in gtl if f["on"]])
 cam = estimate_camera(samples, chart)
