@@ -1,5 +1,10 @@
-"""The samples and chart a pipeline run would hand the light fit (shared by the scripts here)."""
+"""Helpers shared by the scripts here: the samples and chart a pipeline run would hand the
+light fit, a pipeline run that records the local solve's inputs, and the local solve of chosen
+texels against a set of references."""
+import numpy as np
 import pocketrefl.pipeline as PL
+import pocketrefl.reconstruct.solve as S
+from pocketrefl.reconstruct import locality as L
 
 
 def samples_and_chart(cap):
@@ -19,3 +24,53 @@ def samples_and_chart(cap):
     finally:
         PL.locality_setup = orig
     return saved["samples"], saved["chart"]
+
+
+def run_recording_solve(cap, res):
+    """Reconstruct ``cap`` (``local+bound``, ``res``² texels) recording what the local solve was
+    given: ``(result, saved, R, R_sat)``, ``saved`` holding the samples, chart, references
+    (``refs``) and neighbourhoods (``nb``), ``R`` / ``R_sat`` every texel's sequence."""
+    saved, parts = {}, []
+    orig_setup, orig_solve = PL.locality_setup, S.solve_pixels_local
+
+    def setup(samples, chart, progress):
+        r = orig_setup(samples, chart, progress)
+        saved.update(samples=samples, chart=chart, refs=r[0])
+        return r
+
+    def wrap(a, B, R, **kw):
+        parts.append((np.array(R, np.float32), np.array(kw["R_sat"])))
+        saved["nb"] = kw["neighbourhoods"]
+        return orig_solve(a, B, R, **kw)
+
+    PL.locality_setup, S.solve_pixels_local = setup, wrap
+    try:
+        r = PL.reconstruct(cap, None, resolution=(res, res), progress=False, references="local",
+                           clipped="bound")
+    finally:
+        PL.locality_setup, S.solve_pixels_local = orig_setup, orig_solve
+    R = np.concatenate([p[0] for p in parts])
+    R_sat = np.concatenate([p[1] for p in parts])
+    return r, saved, R, R_sat
+
+
+def solve_texels(rf, texels, R, R_sat, res, nb, n_specular, solve):
+    """The texels' references from ``rf`` (:class:`~pocketrefl.reconstruct.locality.
+    LocalReferences`), solved by ``solve`` (``solve_pixels_local``, ``clipped="bound"``) against
+    their sequences ``R[texels]``; returns ``(x, sr)``, ``x`` ``(n, 3, 1 + n_specular)`` the
+    diffuse then each chart lobe's weight, ``sr`` the solver's result."""
+    a = np.empty((len(texels), R.shape[1]))
+    B = np.empty((len(texels), n_specular, R.shape[1]))
+    for i, p in enumerate(texels):
+        rr, cc = divmod(int(p), res)
+        ai, Bi = rf.rows(rr, rr + 1, cc, cc + 1)
+        a[i], B[i] = ai[0], Bi[0]
+    L.leave_out_unobserved(B, ~R_sat[texels], rf.support)
+    sr = solve(a, B, R[texels], R_sat=R_sat[texels], neighbourhoods=nb, clipped="bound")
+    x = np.zeros((len(texels), 3, n_specular + 1))
+    x[:, :, 0] = sr.diffuse
+    for i in range(len(texels)):
+        for mbr, w in zip(sr.members[i], sr.lobe_weights[i]):
+            if mbr >= 0:
+                x[i, :, 1 + mbr] += sr.specular[i] * w
+    return x, sr

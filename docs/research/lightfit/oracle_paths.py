@@ -4,34 +4,18 @@ usage: oracle_paths.py CAPTURE RESOLUTION OUT.pkl
 """
 import sys, pickle, json, dataclasses, numpy as np
 from pathlib import Path
-import pocketrefl.pipeline as PL
+sys.path.insert(0, str(Path(__file__).parent))
+from _samples import run_recording_solve, solve_texels  # noqa: E402
 import pocketrefl.reconstruct.solve as S
 from pocketrefl.reconstruct import locality as L
 from pocketrefl.geometry.light import _TileModel, _robust_mean_axis0
 from pocketrefl.capture.sample import TILE_INSET
 from pocketrefl.brdf.split import split
-from pocketrefl.pipeline import reconstruct
 from pocketrefl.validate.groundtruth import load_ground_truth
 from pocketrefl.validate.errors import ObservedErrors
 
 cap = Path(sys.argv[1]); res = int(sys.argv[2]); out = sys.argv[3]
-saved = {}
-orig_setup = PL.locality_setup
-def setup(samples, chart, progress):
-    r = orig_setup(samples, chart, progress)
-    saved.update(samples=samples, chart=chart, refs=r[0])
-    return r
-PL.locality_setup = setup
-orig = S.solve_pixels_local
-parts = []
-def wrap(a, B, R, **kw):
-    parts.append((np.array(R, np.float32), np.array(kw["R_sat"])))
-    saved["nb"] = kw["neighbourhoods"]
-    return orig(a, B, R, **kw)
-S.solve_pixels_local = wrap
-r = reconstruct(cap, None, resolution=(res, res), progress=False, references="local", clipped="bound")
-S.solve_pixels_local = orig
-R = np.concatenate([p[0] for p in parts]); Rsat = np.concatenate([p[1] for p in parts])
+r, saved, R, Rsat = run_recording_solve(cap, res)
 gt = load_ground_truth(cap)
 obs = ObservedErrors(r.svbrdf, gt, cap, frame_step=3)
 samples, chart, refs = saved["samples"], saved["chart"], saved["refs"]
@@ -56,19 +40,8 @@ def variant(ends):
     g = np.clip(g, *L.GAIN_RANGE)
     return L.LocalReferences(refs.camera, lt, g, refs.resolution, chart)
 def evaluate(rf, label):
-    a = np.empty((len(texels), R.shape[1])); B = np.empty((len(texels), len(chart.specular), R.shape[1]))
-    for i, p in enumerate(texels):
-        rr, cc = divmod(int(p), res)
-        ai, Bi = rf.rows(rr, rr + 1, cc, cc + 1)
-        a[i], B[i] = ai[0], Bi[0]
-    L.leave_out_unobserved(B, ~Rsat[texels], rf.support)
-    sr = orig(a, B, R[texels], R_sat=Rsat[texels], neighbourhoods=saved["nb"], clipped="bound")
-    J = len(chart.specular)
-    x = np.zeros((len(texels), 3, J + 1))
-    x[:, :, 0] = sr.diffuse
-    for i in range(len(texels)):
-        for mbr, w in zip(sr.members[i], sr.lobe_weights[i]):
-            if mbr >= 0: x[i, :, 1 + mbr] += sr.specular[i] * w
+    x, sr = solve_texels(rf, texels, R, Rsat, res, saved["nb"], len(chart.specular),
+                         S.solve_pixels_local)
     pos = {int(p): i for i, p in enumerate(texels)}
     per = {}
     for m, p, met in picks:

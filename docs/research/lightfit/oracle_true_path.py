@@ -6,11 +6,12 @@ only the path changes, the tiles' roughness corrections and gains stay the dump'
 """
 import sys, pickle, json, dataclasses, numpy as np
 from pathlib import Path
+sys.path.insert(0, str(Path(__file__).parent))
+from _samples import solve_texels  # noqa: E402
 import pocketrefl.reconstruct.solve as S
 from pocketrefl.reconstruct import locality as L
 from pocketrefl.geometry.render import render_points
 from pocketrefl.geometry.light import _robust_mean_axis0
-from pocketrefl.brdf.split import split
 from pocketrefl.validate.errors import Metric
 cap = Path(sys.argv[1]); D = pickle.load(open(sys.argv[2], "rb")); LP = pickle.load(open(sys.argv[3], "rb"))["lam_pts"]
 refs, R, Rsat, nb, res, picks, brdfs = D["refs"], D["R"], D["Rsat"], D["nb"], D["res"], D["picks"], D["brdfs"]
@@ -26,18 +27,7 @@ def variant(ends):
     lt = dataclasses.replace(light, ends=ends, lambertian_irradiance=el)
     return L.LocalReferences(refs.camera, lt, refs.gains, refs.resolution, chart)
 def evaluate(rf, label):
-    a = np.empty((len(texels), R.shape[1])); B = np.empty((len(texels), len(chart.specular), R.shape[1]))
-    for i, p in enumerate(texels):
-        rr, cc = divmod(int(p), res)
-        ai, Bi = rf.rows(rr, rr + 1, cc, cc + 1)
-        a[i], B[i] = ai[0], Bi[0]
-    L.leave_out_unobserved(B, ~Rsat[texels], rf.support)
-    sr = S.solve_pixels_local(a, B, R[texels], R_sat=Rsat[texels], neighbourhoods=nb, clipped="bound")
-    J = len(chart.specular)
-    x = np.zeros((len(texels), 3, J + 1)); x[:, :, 0] = sr.diffuse
-    for i in range(len(texels)):
-        for mbr, w in zip(sr.members[i], sr.lobe_weights[i]):
-            if mbr >= 0: x[i, :, 1 + mbr] += sr.specular[i] * w
+    x, _ = solve_texels(rf, texels, R, Rsat, res, nb, len(chart.specular), S.solve_pixels_local)
     pos = {int(p): i for i, p in enumerate(texels)}
     po, pw = {}, {}
     for name, p, met in picks:
