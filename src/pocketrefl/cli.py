@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ._shared.cli import clipped_option
+from ._shared.cli import clipped_option, device_option
 from ._shared.cli import friendly as _friendly
 from ._shared.progress import console
 from .scale._cli import scale_kwargs, scale_options
@@ -161,6 +161,7 @@ def simulate(out, width, height, frames, seed, target, materials, chart, video, 
     "estimate is unreliable).",
 )
 @clipped_option("drop")
+@device_option
 @scale_options
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @_friendly
@@ -174,6 +175,7 @@ def reconstruct(
     search,
     references,
     clipped,
+    device,
     no_progress,
     **scale,
 ):
@@ -191,6 +193,7 @@ def reconstruct(
         search=search,
         references=references,
         clipped=clipped,
+        device=device,
         progress=not no_progress,
         **scale_kwargs(**scale),
     )

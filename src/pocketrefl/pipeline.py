@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._shared.errors import InputError
+from ._shared.gpu import resolve_device
 from ._shared.memory import plain_pages, reuse_freed_memory
 from ._shared.progress import Timings, console, progress_bar
 from .align.dtw import AlignResult, align_batch
@@ -142,9 +143,11 @@ WHITE_CLIP_WARN = 0.1
 
 #: Pixels per chunk of the alignment and reconstruction stages (one progress step each).
 CHUNK = 4096
+#: The same on the GPU (one thread per pixel: a GPU needs tens of thousands to be busy).
+GPU_CHUNK = 16384
 
 
-def _align_chunked(ref, match, calibrated, flags, band, bar, label):
+def _align_chunked(ref, match, calibrated, flags, band, bar, label, device="cpu"):
     """:func:`align_batch` over chunks of pixels, with a progress bar, into one result."""
     P, T = match.shape[0], ref.shape[0]
     warped = np.empty((P, T, calibrated.shape[2]), np.float32)
@@ -153,16 +156,19 @@ def _align_chunked(ref, match, calibrated, flags, band, bar, label):
     cost = np.empty(P)
     relaxed = np.empty(P, bool)
     task = bar.add_task(label, total=P)
-    for a in range(0, P, CHUNK):
-        b = min(a + CHUNK, P)
-        r = align_batch(ref, match[a:b], calibrated[a:b], flags=flags[a:b], band=band)
+    chunk = GPU_CHUNK if device == "gpu" else CHUNK
+    for a in range(0, P, chunk):
+        b = min(a + chunk, P)
+        r = align_batch(
+            ref, match[a:b], calibrated[a:b], flags=flags[a:b], band=band, device=device
+        )
         warped[a:b], out_flags[a:b], pos[a:b] = r.warped, r.flags, r.positions
         cost[a:b], relaxed[a:b] = r.cost, r.relaxed
         bar.update(task, advance=b - a)
     return AlignResult(warped=warped, flags=out_flags, positions=pos, cost=cost, relaxed=relaxed)
 
 
-def _solve_chunked(a, B, R, B_sat, R_sat, nb, bar, clipped="drop") -> SolveResult:
+def _solve_chunked(a, B, R, B_sat, R_sat, nb, bar, clipped="drop", device="cpu") -> SolveResult:
     """:func:`solve_pixels` over all pixels at once, with a progress bar over its chunks (one
     call: its chunk buffer and chart-side Gram matrices are made once, and no result is
     concatenated; bit for bit the same as calls over slices)."""
@@ -176,7 +182,16 @@ def _solve_chunked(a, B, R, B_sat, R_sat, nb, bar, clipped="drop") -> SolveResul
         neighbourhoods=nb,
         clipped=clipped,
         progress=lambda k: bar.update(task, advance=k),
+        device=device,
     )
+
+
+def _search_ran(search: str, align: bool, references: str | None, device: str) -> str | None:
+    """The DTW search the target's texels got: none (unaligned or locality-aware references),
+    the full one on the GPU, else ``search``."""
+    if not align or references == "local":
+        return None
+    return "full" if device == "gpu" else search
 
 
 def _chart_key(cal: Calibrated, ref: int, *options: Any) -> tuple[Any, ...]:
@@ -367,6 +382,7 @@ def reconstruct_samples(
     search: str = "grid",
     references: str = "chart",
     clipped: str = "drop",
+    device: str = "cpu",
     timings: Timings | None = None,
     progress: bool = True,
     overwrite_samples: bool = False,
@@ -379,6 +395,12 @@ def reconstruct_samples(
     searches the full grid on every 8th texel and, elsewhere, a band of ±``band`` frames (48 by
     default) about the neighbours' warps, falling back to the full search where that band binds
     (:func:`pocketrefl.align.grid.align_grid`).
+
+    ``device`` (:data:`pocketrefl._shared.gpu.DEVICES`): on the GPU the target texels are
+    aligned by the full search (``band`` bounding it about the diagonal only with
+    ``search="full"``) and solved there (:func:`~pocketrefl.align.dtw.align_batch`,
+    :func:`~pocketrefl.reconstruct.solve.solve_pixels` with ``device="gpu"``); the chart's 24
+    tiles and the locality-aware solve stay on the CPU. ``diag["device"]`` says which ran.
 
     ``overwrite_samples=True`` lets the calibration write r̄ over ``samples.target``
     (:func:`~pocketrefl.calibrate.calibrate.calibrate` with ``overwrite``): no second
@@ -401,6 +423,7 @@ def reconstruct_samples(
     a hit returns what the call would compute.
     """
     check_methods(search, references, clipped)
+    target_device = resolve_device(device)
     timings = timings or Timings()
     P = samples.target.shape[0]
     local, locality = None, {}
@@ -462,7 +485,7 @@ def reconstruct_samples(
                 target_al = _identity_alignment(cal.target, ~cal.target_valid)
             elif align:
                 ref_signal = cal.tiles_match[ref]
-                if search == "grid":
+                if search == "grid" and target_device == "cpu":
                     task = bar.add_task("align", total=P)
                     target_al = align_grid(
                         ref_signal,
@@ -480,9 +503,10 @@ def reconstruct_samples(
                         cal.target_match,
                         cal.target,
                         ~cal.target_valid,
-                        band,
+                        band if search == "full" else None,
                         bar,
                         "align",
+                        target_device,
                     )
             else:
                 target_al = _identity_alignment(cal.target, ~cal.target_valid)
@@ -490,11 +514,13 @@ def reconstruct_samples(
             if local is None:
                 B0 = np.where(B_sat, 0.0, B)
                 sol = _solve_chunked(
-                    a, B0, target_al.warped, B_sat, target_al.flags, nb, bar, clipped
-                )
+                    a, B0, target_al.warped, B_sat, target_al.flags, nb, bar, clipped,
+                    target_device,
+                )  # fmt: skip
             else:
                 sol = _solve_local(local, cal, samples, nb, bar, clipped)
     diag = {
+        "device": target_device if local is None else "cpu",
         "references": "chart" if local is None else "local",
         "locality": locality,
         "reference": cal.tile_names[ref],
@@ -527,6 +553,7 @@ def reconstruct(
     search: str = "grid",
     references: str = "chart",
     clipped: str = "drop",
+    device: str = "cpu",
     progress: bool = True,
     extra_files=None,
     tile_size: int | None = None,
@@ -571,6 +598,14 @@ def reconstruct(
         left out) or ``"bound"`` (their recorded values are lower bounds on the model, which
         holds a clipped highlight at least at the clip level):
         :func:`~pocketrefl.reconstruct.solve.solve_pixels`. Saved as ``method.clipped``.
+    device
+        ``"cpu"`` (default), ``"gpu"`` or ``"auto"`` (:data:`pocketrefl._shared.gpu.DEVICES`):
+        where the target's DTW and NNLS run. On the GPU every texel gets the full DTW search
+        (``search`` then only says whether ``band`` bounds it about the diagonal) and one thread
+        per texel runs the CPU kernels' own source; the results are the CPU full search's up to
+        the rounding of the GPU's fused multiply-adds. The locality-aware references' solve
+        stays on the CPU. ``"gpu"`` without a usable GPU is an InputError before any reading.
+        Saved as ``method.device`` (the device that ran).
     tile_size, workers, scheduler, resume
         Tiled run (:mod:`pocketrefl.scale`, docs/scale.md; the maps are bit for bit those of
         the in-memory run): tiles of ``tile_size`` texels (a multiple of 8); default: tiles of
@@ -591,6 +626,7 @@ def reconstruct(
         ``pocketrefl report`` shows. Off by default (the output is then unchanged).
     """
     check_methods(search, references, clipped)
+    ran_on = resolve_device(device)  # an unknown name, or "gpu" without one: before any reading
     if normals and references == "local":
         raise InputError(
             "the locality-aware references assume a flat target (every normal +Z)",
@@ -603,7 +639,9 @@ def reconstruct(
         cap = resolve_capture(capture, out, progress=progress)  # a video; corners from markers
         chart = load_chart(cap.chart_spec)
     tile = None if normals else choose_tile_size(cap, resolution, tile_size, workers, scheduler)
-    params = TileParams(k, n_candidates, align, repair, seed, band, search, references, clipped)
+    params = TileParams(
+        k, n_candidates, align, repair, seed, band, search, references, clipped, device
+    )
     work = None
     if tile is None:
         with timings.stage("sample"):
@@ -664,9 +702,10 @@ def reconstruct(
                 "n_candidates": n_candidates,
                 "align": align,
                 "repair": repair,
-                "search": search if align and diag.get("references") != "local" else None,
+                "search": _search_ran(search, align, diag.get("references"), ran_on),
                 "references": diag.get("references", "chart"),
                 "clipped": clipped,
+                "device": "cpu" if diag.get("references") == "local" else ran_on,
                 **({"locality": _json_ready(diag["locality"])} if diag.get("locality") else {}),
                 "reference": diag["reference"],
                 "n_neighbourhoods": diag["n_neighbourhoods"],

@@ -11,7 +11,7 @@ from rich.markup import escape
 from .errors import PocketreflError
 from .progress import console
 
-__all__ = ["clipped_option", "friendly"]
+__all__ = ["clipped_option", "device_option", "friendly"]
 
 
 def friendly(fn):
@@ -53,3 +53,19 @@ def clipped_option(default: str):
         help="'drop': clipped samples are left out of the fit (the paper); 'bound': their "
         "recorded values are lower bounds on the fit (better on clipped highlights).",
     )
+
+
+def device_option(fn):
+    """The ``--device cpu|gpu|auto`` option of the commands that reconstruct:
+    :func:`pocketrefl.pipeline.reconstruct`'s ``device``."""
+    from .gpu import DEVICES
+
+    return click.option(
+        "--device",
+        type=click.Choice(list(DEVICES)),
+        default="cpu",
+        show_default=True,
+        help="Where the DTW and NNLS of the target run: 'gpu' needs pocketrefl[gpu] and an "
+        "NVIDIA GPU (full DTW search of every texel, the CPU's kernels compiled for CUDA); "
+        "'auto' uses a GPU when one is usable.",
+    )(fn)

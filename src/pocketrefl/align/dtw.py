@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pocketrefl._shared.errors import InputError, ShapeError
+from pocketrefl._shared.gpu import resolve_device
 from pocketrefl._shared.validation import finite
 
 from . import _kernels
@@ -363,12 +364,14 @@ def align_batch(
     lam: float | None = None,
     tau: float | None = 0.5,
     band: int | None = None,
+    device: str = "cpu",
 ) -> AlignResult:
     """Align many sources to one reference and warp their calibrated values (Eqs. 8-10).
 
     Runs in parallel over pixels (numba ``prange``), 64 pixels per thread in lock-step;
     scratch memory is per thread (about ``65 * n * m`` bytes, ~53 MB at 900 x 900), never
-    proportional to P * n * m.
+    proportional to P * n * m. On the GPU (``device``) one thread per pixel runs the same
+    kernels (:mod:`pocketrefl.align._cuda`), in batches sized to the free device memory.
 
     Parameters
     ----------
@@ -384,6 +387,10 @@ def align_batch(
         (P, m) bool, optional: source samples to carry through the warp (e.g. saturated).
     lam, tau, band
         As in :func:`dtw_path`; lam defaults to ``0.01 * mean(reference)``.
+    device
+        ``"cpu"``, ``"gpu"`` or ``"auto"`` (:data:`pocketrefl._shared.gpu.DEVICES`). The GPU's
+        results are the CPU's up to its fused multiply-adds' rounding: the same paths but at
+        near-ties of the cost (:mod:`pocketrefl._shared.gpu`).
 
     Returns
     -------
@@ -391,17 +398,22 @@ def align_batch(
         warped (P, n, C) float32 (C = 1 kept if ``calibrated`` was (P, m): then (P, n)),
         flags (P, n), positions (P, n), cost (P,), relaxed (P,).
     """
+    target = resolve_device(device)
     p, q, x, f, squeeze = _batch_inputs(reference, sources, calibrated, flags)
     P, m = q.shape
     n = p.shape[0]
     lam_f, use_tau, tau_f, width = _options(p, m, lam, tau, band)
     p3 = _cubed(p)
     warped, out_flags, pos, cost, relaxed = _batch_outputs(P, n, x.shape[2])
-    # One share of whole lane groups per thread (numba's default prange schedule is static).
-    nchunks = max(1, min(numba.get_num_threads(), -(-P // _kernels.LANES)))
-    _kernels.align_batch_kernel(
-        p3, q, use_tau, tau_f, lam_f, width, x, f, warped, out_flags, pos, cost, relaxed, nchunks
-    )
+    args = (p3, q, use_tau, tau_f, lam_f, width, x, f, warped, out_flags, pos, cost, relaxed)
+    if target == "gpu":
+        from ._cuda import align_batch_gpu
+
+        align_batch_gpu(*args)
+    else:
+        # One share of whole lane groups per thread (numba's default prange schedule is static).
+        nchunks = max(1, min(numba.get_num_threads(), -(-P // _kernels.LANES)))
+        _kernels.align_batch_kernel(*args, nchunks)
     return AlignResult(
         warped=warped[:, :, 0] if squeeze else warped,
         flags=out_flags,

@@ -430,19 +430,21 @@ def pixel_colours(r, sat, n_colour, lum, lo_idx, lo_val, hi_idx, hi_val, dcol, s
             scol[c] = grey
         return 0
     nsel = _select_extremes(lum, sat, n_colour, lo_idx, lo_val, hi_idx, hi_val)
-    mlo = np.zeros(3)
-    mhi = np.zeros(3)
+    # the sums of m_lo / m_hi build up in dcol / scol (no allocation: the GPU runs this too)
+    for c in range(3):
+        dcol[c] = 0.0
+        scol[c] = 0.0
     for a in range(nsel):
         for c in range(3):
-            mlo[c] += r[lo_idx[a], c]
-            mhi[c] += r[hi_idx[a], c]
+            dcol[c] += r[lo_idx[a], c]
+            scol[c] += r[hi_idx[a], c]
     nd = 0.0
     ns = 0.0
     for c in range(3):
-        mlo[c] /= nsel
-        mhi[c] /= nsel
-        dcol[c] = max(mlo[c], 0.0)
-        scol[c] = max(mhi[c] - mlo[c], 0.0)
+        mlo = dcol[c] / nsel
+        mhi = scol[c] / nsel
+        dcol[c] = max(mlo, 0.0)
+        scol[c] = max(mhi - mlo, 0.0)
         nd += dcol[c] * dcol[c]
         ns += scol[c] * scol[c]
     if nd > 0.0:
@@ -724,6 +726,217 @@ def _bounded_fit(
     return best
 
 
+@njit
+def solve_pixel(
+    p, XT, members, MF, LC, LCinv, W, Wsq, fast, smask, sptr, sidx, gptr, gidx, fgptr, fgidx, R,
+    Rsat, Q, n_colour, prune, Yc, Yk, bounded, out_u, out_nb, out_dcol, out_scol, out_res,
+    out_yty, out_nvalid, lum, lo_idx, hi_idx, lo_val, hi_val, satlist, Delta, Mloc, qloc, Pgrp,
+    ygrp, Gs, hs, ytys, nvs, bound, order, x, L, z, w, sd, flags, pidx, rows, dcol, scol, act,
+    prev, Gb, hb, xb, built, vsc,
+):  # fmt: skip
+    """Eqs. 14-16 for pixel ``p``: the body of :func:`solve_pixels_kernel` (see it for the
+    arguments), with its per-thread scratch (``lum`` ... ``vsc``) passed in: the CPU kernel
+    calls it per pixel of a block, the GPU kernel (:mod:`pocketrefl.reconstruct._cuda`) per
+    thread, on the same source."""
+    T = R.shape[1]
+    J1 = XT.shape[1]
+    S = members.shape[0]
+    k = members.shape[1]
+    n = k + 1
+    ngrp = gptr.shape[0] - 1
+    r = R[p]
+    sat = Rsat[p]
+    nv_pix = pixel_colours(r, sat, n_colour, lum, lo_idx, lo_val, hi_idx, hi_val, dcol, scol)
+    for c in range(3):
+        out_dcol[p, c] = dcol[c]
+        out_scol[p, c] = scol[c]
+    dd = dcol[0] * dcol[0] + dcol[1] * dcol[1] + dcol[2] * dcol[2]
+    ds = dcol[0] * scol[0] + dcol[1] * scol[1] + dcol[2] * scol[2]
+    ss = scol[0] * scol[0] + scol[1] * scol[1] + scol[2] * scol[2]
+    nsat = 0
+    yty_pix = 0.0
+    for t in range(T):
+        if sat[t] != 0:
+            satlist[nsat] = t
+            nsat += 1
+        else:
+            yty_pix += r[t, 0] * r[t, 0] + r[t, 1] * r[t, 1] + r[t, 2] * r[t, 2]
+    for i in range(n):
+        out_u[p, i] = 0.0
+    out_res[p] = 0.0
+    out_yty[p] = 0.0
+    out_nvalid[p] = 0
+    out_nb[p] = -1
+    if nv_pix == 0:
+        return
+    recompute = 2 * nsat > T
+    if not recompute and nsat > 0:
+        # the pixel's own downdate, lower triangle, all J+1 columns
+        for i in range(J1):
+            for j in range(i + 1):
+                Delta[i, j] = 0.0
+        for a in range(nsat):
+            xt = XT[satlist[a]]
+            for i in range(J1):
+                xi = xt[i]
+                if xi != 0.0:
+                    for j in range(i + 1):
+                        Delta[i, j] += xi * xt[j]
+    # the pixel's projections and squared norms over each frame group (valid t only)
+    for g in range(ngrp):
+        pg = Pgrp[g]
+        for j in range(J1):
+            for c in range(3):
+                pg[j, c] = 0.0
+        yg = 0.0
+        for a in range(gptr[g], gptr[g + 1]):
+            t = gidx[a]
+            if sat[t] != 0:
+                continue
+            r0 = r[t, 0]
+            r1 = r[t, 1]
+            r2 = r[t, 2]
+            yg += r0 * r0 + r1 * r1 + r2 * r2
+            xt = XT[t]
+            for j in range(J1):
+                xj = xt[j]
+                pg[j, 0] += xj * r0
+                pg[j, 1] += xj * r1
+                pg[j, 2] += xj * r2
+        ygrp[g] = yg
+    # A: every candidate's Gram system and a lower bound on its score
+    for f in range(S):
+        rows[0] = 0
+        for i in range(k):
+            rows[i + 1] = members[f, i] + 1
+        s0 = sptr[f]
+        s1 = sptr[f + 1]
+        n_both = 0  # saturated in the pixel and in S_F
+        if nsat > 0:
+            for a in range(s0, s1):
+                if sat[sidx[a]] != 0:
+                    n_both += 1
+        nv = T - (s1 - s0) - (nsat - n_both)
+        nvs[f] = nv
+        if nv <= 0:
+            bound[f] = np.inf
+            continue
+        # the candidate's Gram block over the valid set: MF[f] itself when nothing is
+        # dropped (the downdate would subtract +0.0 from every entry), else Mloc
+        if nsat == 0:
+            pass
+        elif not recompute:
+            mf = MF[f]
+            for i in range(n):
+                ri = rows[i]
+                for j in range(i + 1):
+                    rj = rows[j]
+                    if ri >= rj:
+                        Mloc[i, j] = mf[i, j] - Delta[ri, rj]
+                    else:
+                        Mloc[i, j] = mf[i, j] - Delta[rj, ri]
+            if n_both > 0:
+                for a in range(s0, s1):
+                    t = sidx[a]
+                    if sat[t] == 0:
+                        continue
+                    xt = XT[t]
+                    for i in range(n):
+                        xi = xt[rows[i]]
+                        for j in range(i + 1):
+                            Mloc[i, j] += xi * xt[rows[j]]
+        else:
+            # many dropped: recompute over the valid components
+            for i in range(n):
+                for j in range(i + 1):
+                    Mloc[i, j] = 0.0
+            for t in range(T):
+                if sat[t] != 0 or smask[f, t] != 0:
+                    continue
+                xt = XT[t]
+                for i in range(n):
+                    xi = xt[rows[i]]
+                    for j in range(i + 1):
+                        Mloc[i, j] += xi * xt[rows[j]]
+        # right-hand side: projections over the pixel's valid t, minus t in S_F (the
+        # union of the frame groups that saturate a member of F)
+        yty = yty_pix
+        for i in range(n):
+            for c in range(3):
+                qloc[i, c] = Q[p, rows[i], c]
+        for a in range(fgptr[f], fgptr[f + 1]):
+            g = fgidx[a]
+            yty -= ygrp[g]
+            pg = Pgrp[g]
+            for i in range(n):
+                ri = rows[i]
+                qloc[i, 0] -= pg[ri, 0]
+                qloc[i, 1] -= pg[ri, 1]
+                qloc[i, 2] -= pg[ri, 2]
+        if yty < 0.0:
+            yty = 0.0
+        Gf = Gs[f]
+        hf = hs[f]
+        # colour-weighted Gram matrix (phase B forms a quick candidate's) and
+        # right-hand side of Eq. 16
+        hf[0] = dcol[0] * qloc[0, 0] + dcol[1] * qloc[0, 1] + dcol[2] * qloc[0, 2]
+        for i in range(1, n):
+            hf[i] = scol[0] * qloc[i, 0] + scol[1] * qloc[i, 1] + scol[2] * qloc[i, 2]
+        ytys[f] = yty
+        if nsat == 0 and fast[f] != 0:  # quick bound; phase B forms the system
+            built[f] = 0
+            lb = 0.0
+            if prune:
+                lb = schur_lower_bound(
+                    MF[f], LC[f], LCinv[f], W[f], Wsq[f], dd, ds, ss, hf, yty, vsc
+                )
+            bound[f] = lb / nv
+        else:
+            built[f] = 1
+            _colour_gram(MF[f] if nsat == 0 else Mloc, dd, ds, ss, Gf, n)
+            bound[f] = ls_lower_bound(Gf, hf, yty, L, z) / nv if prune else 0.0
+    # B: NNLS in increasing order of the bounds, until a bound exceeds the best score
+    # (no later candidate can then win or tie); the winner is the sequential one: the
+    # least score, ties to the earlier neighbourhood.
+    for f in range(S):
+        a = f
+        while a > 0 and bound[order[a - 1]] > bound[f]:
+            order[a] = order[a - 1]
+            a -= 1
+        order[a] = f
+    best_score = np.inf
+    best_f = S
+    for a in range(S):
+        f = order[a]
+        if bound[f] > best_score:
+            break
+        nv = nvs[f]
+        if nv <= 0:
+            continue
+        if built[f] == 0:  # a quick candidate: its block is MF[f] (phase A)
+            _colour_gram(MF[f], dd, ds, ss, Gs[f], n)
+            built[f] = 1
+        res = nnls_gram_core(Gs[f], hs[f], ytys[f], x, L, z, w, sd, flags, pidx)
+        if bounded and nsat > 0:
+            rows[0] = 0  # this candidate's columns (phase A left the last one's)
+            for i in range(k):
+                rows[i + 1] = members[f, i] + 1
+            res = _bounded_fit(
+                Gs[f], hs[f], ytys[f], res, XT, rows, dcol, scol, Yc[p], Yk[p], smask[f],
+                satlist, nsat, act, prev, n, x, xb, Gb, hb, L, z, w, sd, flags, pidx,
+            )  # fmt: skip
+        score = res / nv
+        if score < best_score or (score == best_score and f < best_f):
+            best_score = score
+            best_f = f
+            out_nb[p] = f
+            for i in range(n):
+                out_u[p, i] = x[i]
+            out_res[p] = res
+            out_yty[p] = ytys[f]
+            out_nvalid[p] = nv
+
+
 @pjit
 def solve_pixels_kernel(
     XT,
@@ -831,8 +1044,7 @@ def solve_pixels_kernel(
     T = R.shape[1]
     J1 = XT.shape[1]
     S = members.shape[0]
-    k = members.shape[1]
-    n = k + 1
+    n = members.shape[1] + 1
     ngrp = gptr.shape[0] - 1
     nblk = (P + BLOCK - 1) // BLOCK
     for blk in prange(nblk):
@@ -872,199 +1084,13 @@ def solve_pixels_kernel(
         built = np.empty(S, dtype=np.uint8)
         vsc = np.empty(n)
         for p in range(blk * BLOCK, min(P, (blk + 1) * BLOCK)):
-            r = R[p]
-            sat = Rsat[p]
-            nv_pix = pixel_colours(
-                r, sat, n_colour, lum, lo_idx, lo_val, hi_idx, hi_val, dcol, scol
-            )
-            for c in range(3):
-                out_dcol[p, c] = dcol[c]
-                out_scol[p, c] = scol[c]
-            dd = dcol[0] * dcol[0] + dcol[1] * dcol[1] + dcol[2] * dcol[2]
-            ds = dcol[0] * scol[0] + dcol[1] * scol[1] + dcol[2] * scol[2]
-            ss = scol[0] * scol[0] + scol[1] * scol[1] + scol[2] * scol[2]
-            nsat = 0
-            yty_pix = 0.0
-            for t in range(T):
-                if sat[t] != 0:
-                    satlist[nsat] = t
-                    nsat += 1
-                else:
-                    yty_pix += r[t, 0] * r[t, 0] + r[t, 1] * r[t, 1] + r[t, 2] * r[t, 2]
-            for i in range(n):
-                out_u[p, i] = 0.0
-            out_res[p] = 0.0
-            out_yty[p] = 0.0
-            out_nvalid[p] = 0
-            out_nb[p] = -1
-            if nv_pix == 0:
-                continue
-            recompute = 2 * nsat > T
-            if not recompute and nsat > 0:
-                # the pixel's own downdate, lower triangle, all J+1 columns
-                for i in range(J1):
-                    for j in range(i + 1):
-                        Delta[i, j] = 0.0
-                for a in range(nsat):
-                    xt = XT[satlist[a]]
-                    for i in range(J1):
-                        xi = xt[i]
-                        if xi != 0.0:
-                            for j in range(i + 1):
-                                Delta[i, j] += xi * xt[j]
-            # the pixel's projections and squared norms over each frame group (valid t only)
-            for g in range(ngrp):
-                pg = Pgrp[g]
-                for j in range(J1):
-                    for c in range(3):
-                        pg[j, c] = 0.0
-                yg = 0.0
-                for a in range(gptr[g], gptr[g + 1]):
-                    t = gidx[a]
-                    if sat[t] != 0:
-                        continue
-                    r0 = r[t, 0]
-                    r1 = r[t, 1]
-                    r2 = r[t, 2]
-                    yg += r0 * r0 + r1 * r1 + r2 * r2
-                    xt = XT[t]
-                    for j in range(J1):
-                        xj = xt[j]
-                        pg[j, 0] += xj * r0
-                        pg[j, 1] += xj * r1
-                        pg[j, 2] += xj * r2
-                ygrp[g] = yg
-            # A: every candidate's Gram system and a lower bound on its score
-            for f in range(S):
-                rows[0] = 0
-                for i in range(k):
-                    rows[i + 1] = members[f, i] + 1
-                s0 = sptr[f]
-                s1 = sptr[f + 1]
-                n_both = 0  # saturated in the pixel and in S_F
-                if nsat > 0:
-                    for a in range(s0, s1):
-                        if sat[sidx[a]] != 0:
-                            n_both += 1
-                nv = T - (s1 - s0) - (nsat - n_both)
-                nvs[f] = nv
-                if nv <= 0:
-                    bound[f] = np.inf
-                    continue
-                # the candidate's Gram block over the valid set: MF[f] itself when nothing is
-                # dropped (the downdate would subtract +0.0 from every entry), else Mloc
-                if nsat == 0:
-                    pass
-                elif not recompute:
-                    mf = MF[f]
-                    for i in range(n):
-                        ri = rows[i]
-                        for j in range(i + 1):
-                            rj = rows[j]
-                            if ri >= rj:
-                                Mloc[i, j] = mf[i, j] - Delta[ri, rj]
-                            else:
-                                Mloc[i, j] = mf[i, j] - Delta[rj, ri]
-                    if n_both > 0:
-                        for a in range(s0, s1):
-                            t = sidx[a]
-                            if sat[t] == 0:
-                                continue
-                            xt = XT[t]
-                            for i in range(n):
-                                xi = xt[rows[i]]
-                                for j in range(i + 1):
-                                    Mloc[i, j] += xi * xt[rows[j]]
-                else:
-                    # many dropped: recompute over the valid components
-                    for i in range(n):
-                        for j in range(i + 1):
-                            Mloc[i, j] = 0.0
-                    for t in range(T):
-                        if sat[t] != 0 or smask[f, t] != 0:
-                            continue
-                        xt = XT[t]
-                        for i in range(n):
-                            xi = xt[rows[i]]
-                            for j in range(i + 1):
-                                Mloc[i, j] += xi * xt[rows[j]]
-                # right-hand side: projections over the pixel's valid t, minus t in S_F (the
-                # union of the frame groups that saturate a member of F)
-                yty = yty_pix
-                for i in range(n):
-                    for c in range(3):
-                        qloc[i, c] = Q[p, rows[i], c]
-                for a in range(fgptr[f], fgptr[f + 1]):
-                    g = fgidx[a]
-                    yty -= ygrp[g]
-                    pg = Pgrp[g]
-                    for i in range(n):
-                        ri = rows[i]
-                        qloc[i, 0] -= pg[ri, 0]
-                        qloc[i, 1] -= pg[ri, 1]
-                        qloc[i, 2] -= pg[ri, 2]
-                if yty < 0.0:
-                    yty = 0.0
-                Gf = Gs[f]
-                hf = hs[f]
-                # colour-weighted Gram matrix (phase B forms a quick candidate's) and
-                # right-hand side of Eq. 16
-                hf[0] = dcol[0] * qloc[0, 0] + dcol[1] * qloc[0, 1] + dcol[2] * qloc[0, 2]
-                for i in range(1, n):
-                    hf[i] = scol[0] * qloc[i, 0] + scol[1] * qloc[i, 1] + scol[2] * qloc[i, 2]
-                ytys[f] = yty
-                if nsat == 0 and fast[f] != 0:  # quick bound; phase B forms the system
-                    built[f] = 0
-                    lb = 0.0
-                    if prune:
-                        lb = schur_lower_bound(
-                            MF[f], LC[f], LCinv[f], W[f], Wsq[f], dd, ds, ss, hf, yty, vsc
-                        )
-                    bound[f] = lb / nv
-                else:
-                    built[f] = 1
-                    _colour_gram(MF[f] if nsat == 0 else Mloc, dd, ds, ss, Gf, n)
-                    bound[f] = ls_lower_bound(Gf, hf, yty, L, z) / nv if prune else 0.0
-            # B: NNLS in increasing order of the bounds, until a bound exceeds the best score
-            # (no later candidate can then win or tie); the winner is the sequential one: the
-            # least score, ties to the earlier neighbourhood.
-            for f in range(S):
-                a = f
-                while a > 0 and bound[order[a - 1]] > bound[f]:
-                    order[a] = order[a - 1]
-                    a -= 1
-                order[a] = f
-            best_score = np.inf
-            best_f = S
-            for a in range(S):
-                f = order[a]
-                if bound[f] > best_score:
-                    break
-                nv = nvs[f]
-                if nv <= 0:
-                    continue
-                if built[f] == 0:  # a quick candidate: its block is MF[f] (phase A)
-                    _colour_gram(MF[f], dd, ds, ss, Gs[f], n)
-                    built[f] = 1
-                res = nnls_gram_core(Gs[f], hs[f], ytys[f], x, L, z, w, sd, flags, pidx)
-                if bounded and nsat > 0:
-                    rows[0] = 0  # this candidate's columns (phase A left the last one's)
-                    for i in range(k):
-                        rows[i + 1] = members[f, i] + 1
-                    res = _bounded_fit(
-                        Gs[f], hs[f], ytys[f], res, XT, rows, dcol, scol, Yc[p], Yk[p], smask[f],
-                        satlist, nsat, act, prev, n, x, xb, Gb, hb, L, z, w, sd, flags, pidx,
-                    )  # fmt: skip
-                score = res / nv
-                if score < best_score or (score == best_score and f < best_f):
-                    best_score = score
-                    best_f = f
-                    out_nb[p] = f
-                    for i in range(n):
-                        out_u[p, i] = x[i]
-                    out_res[p] = res
-                    out_yty[p] = ytys[f]
-                    out_nvalid[p] = nv
+            solve_pixel(
+                p, XT, members, MF, LC, LCinv, W, Wsq, fast, smask, sptr, sidx, gptr, gidx, fgptr,
+                fgidx, R, Rsat, Q, n_colour, prune, Yc, Yk, bounded, out_u, out_nb, out_dcol,
+                out_scol, out_res, out_yty, out_nvalid, lum, lo_idx, hi_idx, lo_val, hi_val,
+                satlist, Delta, Mloc, qloc, Pgrp, ygrp, Gs, hs, ytys, nvs, bound, order, x, L, z,
+                w, sd, flags, pidx, rows, dcol, scol, act, prev, Gb, hb, xb, built, vsc,
+            )  # fmt: skip
 
 
 @pjit

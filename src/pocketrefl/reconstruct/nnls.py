@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pocketrefl._shared.errors import InputError, ShapeError
+from pocketrefl._shared.gpu import resolve_device
 from pocketrefl._shared.validation import finite
 
 from . import _kernels
@@ -86,7 +87,7 @@ def nnls_gram(
 
 
 def nnls_gram_batch(
-    G: ArrayLike, h: ArrayLike, yty: ArrayLike
+    G: ArrayLike, h: ArrayLike, yty: ArrayLike, *, device: str = "cpu"
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Batched :func:`nnls_gram` (parallel over problems).
 
@@ -95,6 +96,10 @@ def nnls_gram_batch(
     G : array_like, shape (N, n, n)
     h : array_like, shape (N, n)
     yty : array_like, shape (N,)
+    device : str
+        ``"cpu"``, ``"gpu"`` or ``"auto"`` (:data:`pocketrefl._shared.gpu.DEVICES`): on the GPU
+        one thread per problem runs the same solver (:mod:`pocketrefl.reconstruct._cuda`); its
+        results are the CPU's up to the rounding of its fused multiply-adds.
 
     Returns
     -------
@@ -116,7 +121,12 @@ def nnls_gram_batch(
     finite(ya, "yty")
     x = np.empty((N, n))
     res = np.empty(N)
-    _kernels.nnls_gram_batch(Ga, ha, ya, x, res)
+    if resolve_device(device) == "gpu":
+        from ._cuda import nnls_gram_batch_gpu
+
+        nnls_gram_batch_gpu(Ga, ha, ya, x, res)
+    else:
+        _kernels.nnls_gram_batch(Ga, ha, ya, x, res)
     return x, res
 
 

@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pocketrefl._shared.errors import InputError, ShapeError
+from pocketrefl._shared.gpu import resolve_device
 
 from . import _kernels
 
@@ -44,6 +45,9 @@ __all__ = ["CLIPPED_MODES", "SolveResult", "check_clipped", "solve_pixels", "sol
 
 #: Pixels per chunk (bounds the float64 copy of R and the projections in memory).
 CHUNK = 2048
+#: Pixels per chunk on the GPU (one thread each: a GPU needs tens of thousands to be busy;
+#: ~0.4 GB of host buffers and ~1.5 GB of device memory at 900 frames).
+GPU_CHUNK = 16384
 
 
 @dataclass(frozen=True)
@@ -236,6 +240,7 @@ def solve_pixels(
     prune: bool = True,
     clipped: str = "drop",
     progress: Callable[[int], None] | None = None,
+    device: str = "cpu",
 ) -> SolveResult:
     """Reconstruct d, s and the local lobe weights of every pixel (Eqs. 14-16, Ren et al. 2011).
 
@@ -275,6 +280,11 @@ def solve_pixels(
         (the calls sum to the pixel count). One call over all pixels equals, bit for bit, calls
         over consecutive slices of them (each pixel is solved on its own), and reuses one chunk
         buffer and the chart-side Gram matrices.
+    device : {"cpu", "gpu", "auto"}, default "cpu"
+        Where the per-pixel solves run (:data:`pocketrefl._shared.gpu.DEVICES`). On the GPU one
+        thread per pixel runs the CPU kernel's own source (:mod:`pocketrefl.reconstruct._cuda`)
+        over chunks of :data:`GPU_CHUNK` pixels; the results are the CPU's up to the rounding
+        of the GPU's fused multiply-adds (:mod:`pocketrefl._shared.gpu`).
 
     Returns
     -------
@@ -341,6 +351,10 @@ def solve_pixels(
     bounded = check_clipped(clipped)
     nb = _check_neighbourhoods(neighbourhoods, J)
     S, k = nb.shape
+    on_gpu = resolve_device(device) == "gpu"
+    chunk = GPU_CHUNK if on_gpu else CHUNK
+    if on_gpu:
+        from ._cuda import solve_pixels_gpu
 
     # chart side: masked basis X = [a; B], per-neighbourhood S_F masks and Gram matrices
     Bm = Ba if Bs is None else np.where(Bs, 0.0, Ba)
@@ -364,13 +378,14 @@ def solve_pixels(
     u, best, dcol, scol, res, yty, nvalid = _outputs(P, k)
     nclip = np.zeros(P, np.int64)
     XT = np.ascontiguousarray(X.T)
-    zero_sat = np.zeros((min(CHUNK, max(P, 1)), T), dtype=np.uint8)
-    Rc_buf = np.empty((min(CHUNK, max(P, 1)), T, 3))
+    zero_sat = np.zeros((min(chunk, max(P, 1)), T), dtype=np.uint8)
+    Rc_buf = np.empty((min(chunk, max(P, 1)), T, 3))
     Q_buf = np.empty((Rc_buf.shape[0], J + 1, 3))
-    Yc_buf = np.empty((min(CHUNK, max(P, 1)) if bounded else 0, T, 3))
+    Yc_buf = np.empty((min(chunk, max(P, 1)) if bounded else 0, T, 3))
     Yk_buf = np.empty(Yc_buf.shape, np.uint8)
-    for p0 in range(0, P, CHUNK):
-        p1 = min(P, p0 + CHUNK)
+    solve = solve_pixels_gpu if on_gpu else _kernels.solve_pixels_kernel
+    for p0 in range(0, P, chunk):
+        p1 = min(P, p0 + chunk)
         Rin = np.ascontiguousarray(Rr[p0:p1])
         if Rin.dtype not in (np.float32, np.float64):
             Rin = Rin.astype(np.float64)
@@ -387,7 +402,7 @@ def solve_pixels(
         Yc, Yk = Yc_buf[: p1 - p0], Yk_buf[: p1 - p0]
         if bounded:
             _kernels.clipped_values(Rin, sat, Yc, Yk)
-        _kernels.solve_pixels_kernel(
+        solve(
             XT,
             nb,
             MF,

@@ -80,6 +80,7 @@ class TileParams:
     search: str = "grid"
     references: str = "chart"
     clipped: str = "drop"
+    device: str = "cpu"
 
 
 def work_folder(out: str | Path) -> Path:
