@@ -28,7 +28,7 @@ __all__ = ["nnls_gram_batch_gpu", "solve_pixels_gpu"]
 SOLVE_KERNELS = (
     "solve_pixel", "pixel_colours", "_select_extremes", "_colour_gram", "ls_lower_bound",
     "schur_lower_bound", "nnls_gram_core", "_cholesky_solve", "gram_residual", "_bounded_fit",
-    "_hinge", "_bounded_update", "_code_weight",
+    "_hinge", "_bounded_update", "_code_weight", "_add_outer",
 )  # fmt: skip
 
 #: Most problems per batch.

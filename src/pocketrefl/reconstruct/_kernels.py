@@ -727,6 +727,16 @@ def _bounded_fit(
 
 
 @njit
+def _add_outer(M, xt, rows, n):
+    """``M[i, j] += x_i x_j`` over the lower triangle, ``x_i = xt[rows[i]]`` (one frame's term
+    of a candidate's Gram block)."""
+    for i in range(n):
+        xi = xt[rows[i]]
+        for j in range(i + 1):
+            M[i, j] += xi * xt[rows[j]]
+
+
+@njit
 def solve_pixel(
     p, XT, members, MF, LC, LCinv, W, Wsq, fast, smask, sptr, sidx, gptr, gidx, fgptr, fgidx, R,
     Rsat, Q, n_colour, prune, Yc, Yk, bounded, out_u, out_nb, out_dcol, out_scol, out_res,
@@ -840,11 +850,7 @@ def solve_pixel(
                     t = sidx[a]
                     if sat[t] == 0:
                         continue
-                    xt = XT[t]
-                    for i in range(n):
-                        xi = xt[rows[i]]
-                        for j in range(i + 1):
-                            Mloc[i, j] += xi * xt[rows[j]]
+                    _add_outer(Mloc, XT[t], rows, n)
         else:
             # many dropped: recompute over the valid components
             for i in range(n):
@@ -853,11 +859,7 @@ def solve_pixel(
             for t in range(T):
                 if sat[t] != 0 or smask[f, t] != 0:
                     continue
-                xt = XT[t]
-                for i in range(n):
-                    xi = xt[rows[i]]
-                    for j in range(i + 1):
-                        Mloc[i, j] += xi * xt[rows[j]]
+                _add_outer(Mloc, XT[t], rows, n)
         # right-hand side: projections over the pixel's valid t, minus t in S_F (the
         # union of the frame groups that saturate a member of F)
         yty = yty_pix
