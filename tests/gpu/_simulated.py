@@ -89,6 +89,12 @@ def solve() -> None:
             for f in dataclasses.fields(r0):
                 _same(f"{clipped} {prune} {f.name}", getattr(r0, f.name), getattr(r1, f.name))
             results[clipped] = r0
+    # no saturated reference: empty S_F lists and frame groups
+    kw = dict(R_sat=R_sat, neighbourhoods=nb, clipped="drop")
+    r0 = solve_pixels(a, np.minimum(B, 0.97), R, **kw)
+    r1 = solve_pixels(a, np.minimum(B, 0.97), R, device="gpu", **kw)
+    for f in dataclasses.fields(r0):
+        _same(f"unsaturated {f.name}", getattr(r0, f.name), getattr(r1, f.name))
     # the cases exercised what they should: bounds moved some pixels, one had nothing valid
     assert np.any(results["drop"].u0 != results["bound"].u0)
     assert results["drop"].neighbourhood[5] == -1

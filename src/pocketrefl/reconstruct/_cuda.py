@@ -120,6 +120,13 @@ def _solve_scratch(P, T, J1, S, n, ngrp, n_colour):
     return [cuda.device_array(shape + (P,), dt) for shape, dt in shapes]
 
 
+def _nonempty(a):
+    """``a`` contiguous; an empty one (no clipped values, no saturated reference) as one zero
+    row: the kernel reads it only within its ranges, and no zero-size device array is made."""
+    a = np.ascontiguousarray(a)
+    return a if a.size else np.zeros((1,) + a.shape[1:], a.dtype)
+
+
 def solve_pixels_gpu(*args):
     """The arguments of ``_kernels.solve_pixels_kernel`` (validated host arrays), on the GPU.
 
@@ -130,7 +137,7 @@ def solve_pixels_gpu(*args):
     P, T = R.shape[:2]
     S, k = members.shape
     scratch = _solve_scratch(P, T, XT.shape[1], S, k + 1, gptr.shape[0] - 1, n_colour)
-    dev = [a if np.isscalar(a) else cuda.to_device(np.ascontiguousarray(a)) for a in args]
+    dev = [a if np.isscalar(a) else cuda.to_device(_nonempty(a)) for a in args]
     kernel[-(-P // gpu.THREADS), gpu.THREADS](*dev, *scratch)
     for host, d in zip(args[-7:], dev[-7:], strict=True):
         host[...] = d.copy_to_host()
