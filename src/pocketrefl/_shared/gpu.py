@@ -10,8 +10,9 @@ line; only the arithmetic's rounding may differ: NVVM contracts ``a * b + c`` in
 multiply-adds (its default, which numba-cuda offers no switch for), the CPU path never does
 (``fastmath=False``, :mod:`pocketrefl._shared.numba`). The alignment's and the NNLS's results
 are then equal up to that rounding: the same paths except where two paths' costs tie to a few
-ulps, the same weights to ~1e-12 relative (benchmarks/gpu.py measures both against the CPU
-with the contraction emulated on the CPU).
+ulps, the same fit to ~1e-12 (where two candidate neighbourhoods tie, the winner's index may
+differ, not what it renders); benchmarks/gpu.py measures both against the CPU, with the
+contraction emulated on the CPU, and against a GPU where there is one.
 
 The twins need numba-cuda (``pip install "pocketrefl[gpu]"``: ``numba-cuda[cu12]``) and an
 NVIDIA GPU with a CUDA 12 driver at run time. Without them everything runs on the CPU; the
