@@ -165,16 +165,14 @@ def _compare_solve(a, b, n_references: int) -> dict:
 
 
 def _inputs(diag: dict, n_px: int) -> dict:
-    """``n_px`` texels' matching signals and calibrated sequences from a pipeline run."""
-    cal = diag["calibrated"]
-    ref = cal.tile_names.index(diag["reference"])
-    P = cal.target_match.shape[0]
-    idx = np.unique(np.linspace(0, P - 1, min(n_px, P)).round().astype(np.int64))
+    """``n_px`` texels' sequences from a pipeline run (benchmarks/pipeline.py's, as the speed
+    benchmark's kernels take them) and the chart side of their solve."""
+    _, p, q, x, f = _load_pipeline_bench()._texel_sequences(diag, n_px)
     return {
-        "p": np.ascontiguousarray(cal.tiles_match[ref]),
-        "q": np.ascontiguousarray(cal.target_match[idx]),
-        "x": np.ascontiguousarray(cal.target[idx]),
-        "f": np.ascontiguousarray(~cal.target_valid[idx]),
+        "p": p,
+        "q": q,
+        "x": x,
+        "f": f,
         "a": diag["a"],
         "B": np.where(diag["B_sat"], 0.0, diag["B"]),
         "B_sat": diag["B_sat"],

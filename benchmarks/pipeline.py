@@ -162,7 +162,10 @@ def _kernels(diag: dict, n_px: int, n_scipy: int, repeat: int) -> dict:
         return _kernels_timed(diag, n_px, n_scipy, repeat)
 
 
-def _kernels_timed(diag: dict, n_px: int, n_scipy: int, repeat: int) -> dict:
+def _texel_sequences(diag: dict, n_px: int):
+    """``(idx, p, q, x, f)``: ``n_px`` texels spread over the map of a pipeline run (its
+    ``diagnostics``), the canonical reference's matching signal p, the texels' matching signals
+    q, calibrated sequences x and flags f, contiguous (the inputs of ``align_batch``)."""
     cal = diag["calibrated"]
     ref = cal.tile_names.index(diag["reference"])
     P = cal.target_match.shape[0]
@@ -171,6 +174,11 @@ def _kernels_timed(diag: dict, n_px: int, n_scipy: int, repeat: int) -> dict:
     q = np.ascontiguousarray(cal.target_match[idx])
     x = np.ascontiguousarray(cal.target[idx])
     f = np.ascontiguousarray(~cal.target_valid[idx])
+    return idx, p, q, x, f
+
+
+def _kernels_timed(diag: dict, n_px: int, n_scipy: int, repeat: int) -> dict:
+    idx, p, q, x, f = _texel_sequences(diag, n_px)
     n, m = p.shape[0], q.shape[1]
     cells = len(idx) * n * m
 

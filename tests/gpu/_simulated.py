@@ -23,6 +23,12 @@ def _same(name: str, x, y) -> None:
     assert np.array_equal(x, y, equal_nan=True), (name, x, y)
 
 
+def _same_fields(label: str, a, b) -> None:
+    """Every field of two results (dataclasses) equal, bit for bit."""
+    for f in dataclasses.fields(a):
+        _same(f"{label} {f.name}", getattr(a, f.name), getattr(b, f.name))
+
+
 def align() -> None:
     from pocketrefl.align.dtw import align_batch
 
@@ -40,8 +46,7 @@ def align() -> None:
         a = align_batch(ref, src, cal, flags=flags, band=band)
         b = align_batch(ref, src, cal, flags=flags, band=band, device="gpu")
         assert a.relaxed[3] and a.relaxed.sum() == 1
-        for f in dataclasses.fields(a):
-            _same(f.name, getattr(a, f.name), getattr(b, f.name))
+        _same_fields(f"band {band}", a, b)
 
 
 def nnls() -> None:
@@ -63,6 +68,7 @@ def nnls() -> None:
 
 
 def solve() -> None:
+    from pocketrefl.reconstruct import solve as solve_module
     from pocketrefl.reconstruct.neighbourhoods import candidate_neighbourhoods
     from pocketrefl.reconstruct.solve import solve_pixels
 
@@ -86,15 +92,21 @@ def solve() -> None:
             kw = dict(B_sat=B_sat, R_sat=R_sat, neighbourhoods=nb, clipped=clipped, prune=prune)
             r0 = solve_pixels(a, B, R, **kw)
             r1 = solve_pixels(a, B, R, device="gpu", **kw)
-            for f in dataclasses.fields(r0):
-                _same(f"{clipped} {prune} {f.name}", getattr(r0, f.name), getattr(r1, f.name))
+            _same_fields(f"{clipped} {prune}", r0, r1)
             results[clipped] = r0
     # no saturated reference: empty S_F lists and frame groups
     kw = dict(R_sat=R_sat, neighbourhoods=nb, clipped="drop")
     r0 = solve_pixels(a, np.minimum(B, 0.97), R, **kw)
     r1 = solve_pixels(a, np.minimum(B, 0.97), R, device="gpu", **kw)
-    for f in dataclasses.fields(r0):
-        _same(f"unsaturated {f.name}", getattr(r0, f.name), getattr(r1, f.name))
+    _same_fields("unsaturated", r0, r1)
+    # chunks of 32: the chart side and the scratch of the first chunk serve the later ones
+    kw = dict(B_sat=B_sat, R_sat=R_sat, neighbourhoods=nb, clipped="bound")
+    chunk, solve_module.GPU_CHUNK = solve_module.GPU_CHUNK, 32
+    try:
+        r1 = solve_pixels(a, B, R, device="gpu", **kw)
+    finally:
+        solve_module.GPU_CHUNK = chunk
+    _same_fields("chunks of 32", solve_pixels(a, B, R, **kw), r1)
     # the cases exercised what they should: bounds moved some pixels, one had nothing valid
     assert np.any(results["drop"].u0 != results["bound"].u0)
     assert results["drop"].neighbourhood[5] == -1

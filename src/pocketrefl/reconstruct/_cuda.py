@@ -22,7 +22,7 @@ from pocketrefl._shared import gpu
 
 from . import _kernels
 
-__all__ = ["nnls_gram_batch_gpu", "solve_pixels_gpu"]
+__all__ = ["nnls_gram_batch_gpu", "SolvePixelsGPU"]
 
 #: The kernels :func:`~pocketrefl.reconstruct._kernels.solve_pixel` calls (all of them twinned).
 SOLVE_KERNELS = (
@@ -31,6 +31,9 @@ SOLVE_KERNELS = (
     "_hinge", "_bounded_update", "_code_weight", "_add_outer",
 )  # fmt: skip
 
+#: Leading arguments of ``solve_pixels_kernel`` that describe the chart, not the pixels
+#: (``XT`` ... ``fgidx``): the same for every chunk of a solve.
+CHART_ARGS = 15
 #: Most problems per batch.
 MAX_BATCH = 1 << 18
 
@@ -107,7 +110,8 @@ def _solve_kernel():
 
 
 def _solve_scratch(P, T, J1, S, n, ngrp, n_colour):
-    """The per-thread scratch of ``solve_pixels_kernel``, thread index last, on the device."""
+    """The per-thread scratch of ``solve_pixels_kernel`` for P threads, thread index last, on
+    the device (a kernel launched for fewer pixels leaves the last columns unused)."""
     f8, i8, u1 = np.float64, np.int64, np.uint8
     shapes = (
         ((T,), f8), ((n_colour,), i8), ((n_colour,), i8), ((n_colour,), f8), ((n_colour,), f8),
@@ -127,17 +131,32 @@ def _nonempty(a):
     return a if a.size else np.zeros((1,) + a.shape[1:], a.dtype)
 
 
-def solve_pixels_gpu(*args):
-    """The arguments of ``_kernels.solve_pixels_kernel`` (validated host arrays), on the GPU.
+class SolvePixelsGPU:
+    """``_kernels.solve_pixels_kernel`` on the GPU, called with the same arguments (validated
+    host arrays) for each chunk of one :func:`~pocketrefl.reconstruct.solve.solve_pixels` call.
 
-    The outputs (its last seven arguments) are written into the host arrays given.
+    The chart side (the first :data:`CHART_ARGS` arguments: the same arrays for every chunk) is
+    copied to the device on the first call, and the scratch is allocated for the first chunk,
+    the largest; later chunks copy only their pixels' inputs and outputs. The outputs (the last
+    seven arguments) are written into the host arrays given.
     """
-    kernel = _solve_kernel()
-    XT, members, gptr, R, n_colour = args[0], args[1], args[11], args[15], args[18]
-    P, T = R.shape[:2]
-    S, k = members.shape
-    scratch = _solve_scratch(P, T, XT.shape[1], S, k + 1, gptr.shape[0] - 1, n_colour)
-    dev = [a if np.isscalar(a) else cuda.to_device(_nonempty(a)) for a in args]
-    kernel[-(-P // gpu.THREADS), gpu.THREADS](*dev, *scratch)
-    for host, d in zip(args[-7:], dev[-7:], strict=True):
-        host[...] = d.copy_to_host()
+
+    def __init__(self) -> None:
+        self._chart: list | None = None
+        self._scratch: list = []
+        self._capacity = 0  # pixels the scratch holds
+
+    def __call__(self, *args) -> None:
+        kernel = _solve_kernel()
+        if self._chart is None:
+            self._chart = [cuda.to_device(_nonempty(a)) for a in args[:CHART_ARGS]]
+        XT, members, gptr, R, n_colour = args[0], args[1], args[11], args[15], args[18]
+        P, T = R.shape[:2]
+        if P > self._capacity:
+            S, k = members.shape
+            self._scratch = _solve_scratch(P, T, XT.shape[1], S, k + 1, gptr.shape[0] - 1, n_colour)
+            self._capacity = P
+        pixel = [a if np.isscalar(a) else cuda.to_device(_nonempty(a)) for a in args[CHART_ARGS:]]
+        kernel[-(-P // gpu.THREADS), gpu.THREADS](*self._chart, *pixel, *self._scratch)
+        for host, d in zip(args[-7:], pixel[-7:], strict=True):
+            host[...] = d.copy_to_host()

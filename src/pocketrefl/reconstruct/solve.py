@@ -354,7 +354,7 @@ def solve_pixels(
     on_gpu = resolve_device(device) == "gpu"
     chunk = GPU_CHUNK if on_gpu else CHUNK
     if on_gpu:
-        from ._cuda import solve_pixels_gpu
+        from ._cuda import SolvePixelsGPU
 
     # chart side: masked basis X = [a; B], per-neighbourhood S_F masks and Gram matrices
     Bm = Ba if Bs is None else np.where(Bs, 0.0, Ba)
@@ -383,7 +383,7 @@ def solve_pixels(
     Q_buf = np.empty((Rc_buf.shape[0], J + 1, 3))
     Yc_buf = np.empty((min(chunk, max(P, 1)) if bounded else 0, T, 3))
     Yk_buf = np.empty(Yc_buf.shape, np.uint8)
-    solve = solve_pixels_gpu if on_gpu else _kernels.solve_pixels_kernel
+    solve = SolvePixelsGPU() if on_gpu else _kernels.solve_pixels_kernel
     for p0 in range(0, P, chunk):
         p1 = min(P, p0 + chunk)
         Rin = np.ascontiguousarray(Rr[p0:p1])
