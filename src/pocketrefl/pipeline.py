@@ -141,31 +141,19 @@ LOCAL_BLOCK = 512
 #: copper-polished 0.15, 9-45 %; the brushed metals 0.07, 2 %).
 WHITE_CLIP_WARN = 0.1
 
-#: Pixels per chunk of the alignment and reconstruction stages (one progress step each).
-CHUNK = 4096
-#: The same on the GPU (one thread per pixel: a GPU needs tens of thousands to be busy).
-GPU_CHUNK = 16384
-
-
 def _align_chunked(ref, match, calibrated, flags, band, bar, label, device="cpu"):
-    """:func:`align_batch` over chunks of pixels, with a progress bar, into one result."""
-    P, T = match.shape[0], ref.shape[0]
-    warped = np.empty((P, T, calibrated.shape[2]), np.float32)
-    out_flags = np.empty((P, T), bool)
-    pos = np.empty((P, T), np.float32)
-    cost = np.empty(P)
-    relaxed = np.empty(P, bool)
-    task = bar.add_task(label, total=P)
-    chunk = GPU_CHUNK if device == "gpu" else CHUNK
-    for a in range(0, P, chunk):
-        b = min(a + chunk, P)
-        r = align_batch(
-            ref, match[a:b], calibrated[a:b], flags=flags[a:b], band=band, device=device
-        )
-        warped[a:b], out_flags[a:b], pos[a:b] = r.warped, r.flags, r.positions
-        cost[a:b], relaxed[a:b] = r.cost, r.relaxed
-        bar.update(task, advance=b - a)
-    return AlignResult(warped=warped, flags=out_flags, positions=pos, cost=cost, relaxed=relaxed)
+    """:func:`align_batch` over all pixels at once, with a progress bar over its chunks (one
+    call: on the GPU its scratch is allocated once, not once per chunk)."""
+    task = bar.add_task(label, total=match.shape[0])
+    return align_batch(
+        ref,
+        match,
+        calibrated,
+        flags=flags,
+        band=band,
+        device=device,
+        progress=lambda k: bar.update(task, advance=k),
+    )
 
 
 def _solve_chunked(a, B, R, B_sat, R_sat, nb, bar, clipped="drop", device="cpu") -> SolveResult:

@@ -447,3 +447,24 @@ def test_batch_results_do_not_depend_on_shares_or_groups(P):
     for out in runs[1:]:
         for a, b in zip(runs[0], out, strict=True):
             assert a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("P", [1, 7, 20])
+def test_batch_progress_reports_every_pixel_and_changes_nothing(P, monkeypatch):
+    """With ``progress`` the CPU path runs the kernel over chunks of CHUNK pixels (3 here) and
+    reports each; the results equal one call over all pixels, bit for bit."""
+    from pocketrefl.align import dtw
+
+    rng = np.random.default_rng(P)
+    n = m = 40
+    q = gaussian(np.arange(m)[None, :], m / 2 + rng.integers(-5, 6, P)[:, None], 3)
+    x = rng.random((P, m, 3)).astype(np.float32)
+    f = rng.random((P, m)) < 0.1
+    ref = gaussian(np.arange(n), n / 2, 3)
+    whole = dtw.align_batch(ref, q, x, flags=f)
+    monkeypatch.setattr(dtw, "CHUNK", 3)
+    done: list[int] = []
+    chunked = dtw.align_batch(ref, q, x, flags=f, progress=done.append)
+    assert done == [min(3, P - a) for a in range(0, P, 3)]
+    for field in ("warped", "flags", "positions", "cost", "relaxed"):
+        assert getattr(whole, field).tobytes() == getattr(chunked, field).tobytes(), field

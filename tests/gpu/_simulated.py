@@ -30,6 +30,7 @@ def _same_fields(label: str, a, b) -> None:
 
 
 def align() -> None:
+    from pocketrefl.align import _cuda
     from pocketrefl.align.dtw import align_batch
 
     rng = np.random.default_rng(0)
@@ -47,6 +48,15 @@ def align() -> None:
         b = align_batch(ref, src, cal, flags=flags, band=band, device="gpu")
         assert a.relaxed[3] and a.relaxed.sum() == 1
         _same_fields(f"band {band}", a, b)
+    # batches of 16: the scratch of the first batch serves the later ones, each one reported
+    batch, _cuda.MAX_BATCH = _cuda.MAX_BATCH, 16
+    done: list[int] = []
+    try:
+        b = align_batch(ref, src, cal, flags=flags, device="gpu", progress=done.append)
+    finally:
+        _cuda.MAX_BATCH = batch
+    assert done == [16, 16, 16, 16, 6], done
+    _same_fields("batches of 16", align_batch(ref, src, cal, flags=flags), b)
 
 
 def nnls() -> None:

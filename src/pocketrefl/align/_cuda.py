@@ -83,10 +83,14 @@ def _batch_size(P: int, n: int, m: int, C: int) -> int:
     return int(max(1, min(P, MAX_BATCH, MEMORY_SHARE * free // per)))
 
 
-def align_batch_gpu(p3, q, use_tau, tau, lam, width, x, f, warped, out_flags, pos, cost, relaxed):
+def align_batch_gpu(
+    p3, q, use_tau, tau, lam, width, x, f, warped, out_flags, pos, cost, relaxed, progress=None
+):
     """The arguments of ``_kernels.align_batch_kernel`` (validated), on the GPU.
 
-    Inputs are host arrays; the outputs are written into the host arrays given.
+    Inputs are host arrays; the outputs are written into the host arrays given. The scratch
+    is allocated once, for the largest batch; ``progress`` (optional) is called with the
+    number of pixels done after each batch.
     """
     kernel = _kernel()
     P, m = q.shape
@@ -116,3 +120,5 @@ def align_batch_gpu(p3, q, use_tau, tau, lam, width, x, f, warped, out_flags, po
         )  # fmt: skip
         for host, dev in zip((warped, out_flags, pos, cost, relaxed), outs, strict=True):
             host[a:b] = dev.copy_to_host()
+        if progress is not None:
+            progress(k)

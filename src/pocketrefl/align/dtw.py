@@ -32,6 +32,7 @@ Indices returned by this module are 0-based (the paper's are 1-based).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba
@@ -48,6 +49,8 @@ __all__ = ["AlignResult", "default_lambda", "dtw_path", "warp_to_reference", "al
 
 #: Default fraction of the reference's mean intensity used as lam (method.md section 5).
 LAMBDA_FRACTION = 0.01
+#: Pixels per kernel call on the CPU when :func:`align_batch` reports progress.
+CHUNK = 4096
 
 
 @dataclass(frozen=True)
@@ -365,6 +368,7 @@ def align_batch(
     tau: float | None = 0.5,
     band: int | None = None,
     device: str = "cpu",
+    progress: Callable[[int], None] | None = None,
 ) -> AlignResult:
     """Align many sources to one reference and warp their calibrated values (Eqs. 8-10).
 
@@ -391,6 +395,9 @@ def align_batch(
         ``"cpu"``, ``"gpu"`` or ``"auto"`` (:data:`pocketrefl._shared.gpu.DEVICES`). The GPU's
         results are the CPU's up to its fused multiply-adds' rounding: the same paths but at
         near-ties of the cost (:mod:`pocketrefl._shared.gpu`).
+    progress
+        Optional callback, called with the number of pixels done after each chunk (the CPU
+        runs :data:`CHUNK` pixels at a time when it is given; the GPU reports each batch).
 
     Returns
     -------
@@ -409,11 +416,19 @@ def align_batch(
     if target == "gpu":
         from ._cuda import align_batch_gpu
 
-        align_batch_gpu(*args)
+        align_batch_gpu(*args, progress=progress)
     else:
-        # One share of whole lane groups per thread (numba's default prange schedule is static).
-        nchunks = max(1, min(numba.get_num_threads(), -(-P // _kernels.LANES)))
-        _kernels.align_batch_kernel(*args, nchunks)
+        step = P if progress is None else CHUNK
+        for a in range(0, P, step):
+            s = slice(a, min(a + step, P))
+            # One share of whole lane groups per thread (numba's prange schedule is static).
+            nchunks = max(1, min(numba.get_num_threads(), -(-len(q[s]) // _kernels.LANES)))
+            _kernels.align_batch_kernel(
+                p3, q[s], use_tau, tau_f, lam_f, width, x[s], f[s],
+                warped[s], out_flags[s], pos[s], cost[s], relaxed[s], nchunks,
+            )  # fmt: skip
+            if progress is not None:
+                progress(len(q[s]))
     return AlignResult(
         warped=warped[:, :, 0] if squeeze else warped,
         flags=out_flags,
