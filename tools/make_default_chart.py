@@ -5,8 +5,11 @@ chart was made with: the 100 measured (MERL) materials whose specular part is st
 a tile (mean s >= 0.008 and s / (s + d) >= 0.05: 60 of them), Eq. 4 on the coarse quadrature,
 **direct** Eq. 4 distances for the first pair and the farthest points (``graph_k=None``; the
 paper's kNN-graph geodesic, ``pocketrefl chart design``'s default, picks 21 of the same 23),
-12 farthest-point picks, then maximum-error picks up to 23 specular references; the layout and
-the ArUco markers of :mod:`pocketrefl.chart.layout`. Deterministic: running it rewrites the
+12 farthest-point picks, then maximum-error picks up to 23 specular references, then one
+replacement (design step 5: the more redundant of the two closest references, pink-fabric2 beside
+green-fabric, gives its tile to the worst-reconstructed material once the near-mirror
+dielectrics, mean s >= 0.004, may enter: green-plastic); the layout and the ArUco markers of
+:mod:`pocketrefl.chart.layout`. Deterministic: running it rewrites the
 committed file unchanged.
 
     python tools/make_default_chart.py [--out FILE] [--report FILE]
@@ -35,7 +38,8 @@ def main() -> None:
     chart, report = design_chart(load_database(measured=True), name="default-24", **SETTINGS)
     chart["design"]["method"] = (
         "Ren et al. 2011 §3 with direct Eq. 4 distances (graph_k null): farthest points, "
-        "then max reconstruction error, 23 picks (tools/make_default_chart.py)"
+        "then max reconstruction error, 23 picks, then 1 replacement of a redundant pick "
+        "(tools/make_default_chart.py)"
     )
     save_chart(chart_from_dict(chart), args.out)
     design = chart["design"]

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ._shared.cli import clipped_option, device_option
+from ._shared.cli import clipped_option, device_option, neighbourhoods_option
 from ._shared.cli import friendly as _friendly
 from ._shared.progress import console
 from .scale._cli import scale_kwargs, scale_options
@@ -44,6 +44,7 @@ def main() -> None:
     "estimated from the capture; 'chart': the paper's DTW-aligned tile responses.",
 )
 @clipped_option("bound")
+@neighbourhoods_option("cover")
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @_friendly
 def demo(
@@ -53,6 +54,7 @@ def demo(
     resolution: int | None,
     references: str,
     clipped: str,
+    neighbourhoods: str,
     no_progress: bool,
 ) -> None:
     """Simulate a capture of materials not on the chart, reconstruct it, report the error."""
@@ -65,6 +67,7 @@ def demo(
         resolution=resolution,
         references=references,
         clipped=clipped,
+        neighbourhoods=neighbourhoods,
         progress=not no_progress,
     )
 
@@ -161,6 +164,7 @@ def simulate(out, width, height, frames, seed, target, materials, chart, video, 
     "estimate is unreliable).",
 )
 @clipped_option("drop")
+@neighbourhoods_option("drawn")
 @device_option
 @scale_options
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
@@ -175,6 +179,7 @@ def reconstruct(
     search,
     references,
     clipped,
+    neighbourhoods,
     device,
     no_progress,
     **scale,
@@ -193,6 +198,7 @@ def reconstruct(
         search=search,
         references=references,
         clipped=clipped,
+        neighbourhoods=neighbourhoods,
         device=device,
         progress=not no_progress,
         **scale_kwargs(**scale),

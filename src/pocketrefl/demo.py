@@ -55,6 +55,7 @@ def run_demo(
     capture_size: tuple[int, int, int] | None = None,
     references: str = "local",
     clipped: str = "bound",
+    neighbourhoods: str = "cover",
 ) -> dict:
     """Run the whole demo and return its summary (also written to ``out/summary.json``).
 
@@ -63,6 +64,8 @@ def run_demo(
     DTW-aligned tile responses); see :func:`pocketrefl.pipeline.reconstruct_samples`.
     ``clipped``: ``"bound"`` (default; clipped samples are lower bounds on the fit) or
     ``"drop"`` (left out, the paper); see :func:`pocketrefl.pipeline.reconstruct`.
+    ``neighbourhoods``: ``"cover"`` (default; every reference of the chart in some candidate
+    neighbourhood) or ``"drawn"`` (the paper's); see :func:`pocketrefl.pipeline.reconstruct`.
 
     ``capture_size`` = (width, height, frames) overrides the capture's size (default
     1280 × 720 × 900, or 640 × 360 × 450 with ``quick``); the tests use a tiny one.
@@ -98,7 +101,7 @@ def run_demo(
         )
     console.print(
         f"[bold]2/3 reconstruct[/] at {res}x{res} texels, {references} references, "
-        f"clipped samples: {clipped}"
+        f"clipped samples: {clipped}, neighbourhoods: {neighbourhoods}"
     )
     t0 = time.perf_counter()
     result = reconstruct(
@@ -107,6 +110,7 @@ def run_demo(
         resolution=res,
         references=references,
         clipped=clipped,
+        neighbourhoods=neighbourhoods,
         progress=progress,
     )
     ran = result.diagnostics.get("references", "chart")
@@ -185,6 +189,7 @@ def run_demo(
         "reference": result.reference,
         "references": ran,
         "clipped": clipped,
+        "neighbourhoods": neighbourhoods,
         "timings": {"demo": timings.as_dict(), "reconstruct": result.timings.as_dict()},
     }
     write_json_atomic(out / "summary.json", summary)

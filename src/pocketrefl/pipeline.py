@@ -127,6 +127,11 @@ SEARCH_METHODS = ("grid", "full")
 #: (:mod:`pocketrefl.reconstruct.locality`).
 REFERENCE_METHODS = ("chart", "local")
 
+#: The candidate neighbourhoods (see :func:`reconstruct_samples`): the paper's, drawn from
+#: random convex combinations of the references, or those with each reference's own k nearest
+#: added so that every reference is in one.
+NEIGHBOURHOOD_METHODS = ("drawn", "cover")
+
 #: Tiles whose specular part is below this fraction of their peak reading (model) have their
 #: measured gain clamped into the allowed range rather than failing the estimate.
 WEAK_SPECULAR = 0.4
@@ -190,7 +195,7 @@ def _chart_key(cal: Calibrated, ref: int, *options: Any) -> tuple[Any, ...]:
     return (h.hexdigest(), ref, tuple(cal.tile_names), options)
 
 
-def _chart_side(chart, cal, ref, align, band, k, n_candidates, seed):
+def _chart_side(chart, cal, ref, align, band, k, n_candidates, seed, neighbourhoods="drawn"):
     """The chart tiles aligned to the reference, a, B, B_sat (Eqs. 12-13), the neighbourhoods."""
     if align:
         tiles_al = align_batch(
@@ -200,7 +205,9 @@ def _chart_side(chart, cal, ref, align, band, k, n_candidates, seed):
         tiles_al = _identity_alignment(cal.tiles, ~cal.tiles_valid)
     a, B, B_sat, _ = normalized_responses(chart, tiles_al.warped, tiles_al.flags, cal.tile_names)
     B0 = np.where(B_sat, 0.0, B)
-    nb = candidate_neighbourhoods(B0, k=min(k, len(B)), samples=n_candidates, seed=seed)
+    nb = candidate_neighbourhoods(
+        B0, k=min(k, len(B)), samples=n_candidates, seed=seed, cover=neighbourhoods == "cover"
+    )
     return tiles_al, a, B, B_sat, nb
 
 
@@ -337,15 +344,19 @@ def _clipping_report(clipped_all: NDArray[np.float32], valid: NDArray[np.bool_])
     return rep
 
 
-def check_methods(search: object, references: object, clipped: object) -> None:
+def check_methods(
+    search: object, references: object, clipped: object, neighbourhoods: object = "drawn"
+) -> None:
     """An InputError naming the option and its value unless each is one of its valid modes
-    (:data:`SEARCH_METHODS`, :data:`REFERENCE_METHODS`, ``solve.CLIPPED_MODES``).
+    (:data:`SEARCH_METHODS`, :data:`REFERENCE_METHODS`, ``solve.CLIPPED_MODES``,
+    :data:`NEIGHBOURHOOD_METHODS`).
 
     :func:`reconstruct` calls it before loading the capture, so a misspelt mode fails at once
     rather than after the sampling pass over every frame."""
     for name, value, valid in (
         ("search", search, SEARCH_METHODS),
         ("references", references, REFERENCE_METHODS),
+        ("neighbourhoods", neighbourhoods, NEIGHBOURHOOD_METHODS),
     ):
         if value not in valid:
             raise InputError(
@@ -371,6 +382,7 @@ def reconstruct_samples(
     references: str = "chart",
     clipped: str = "drop",
     device: str = "cpu",
+    neighbourhoods: str = "drawn",
     timings: Timings | None = None,
     progress: bool = True,
     overwrite_samples: bool = False,
@@ -409,8 +421,13 @@ def reconstruct_samples(
     neighbourhoods) between calls on samples of the same capture, e.g. the tiles of one map
     (:mod:`pocketrefl.scale`); it is keyed by the calibrated tile sequences and the options, so
     a hit returns what the call would compute.
+
+    ``neighbourhoods`` (:data:`NEIGHBOURHOOD_METHODS`): ``"drawn"`` is the paper's candidate
+    neighbourhoods (the k nearest references of ``n_candidates`` random convex combinations);
+    ``"cover"`` adds each reference's own k nearest, so every reference of the chart is in some
+    candidate (:func:`~pocketrefl.reconstruct.neighbourhoods.candidate_neighbourhoods`).
     """
-    check_methods(search, references, clipped)
+    check_methods(search, references, clipped, neighbourhoods)
     target_device = resolve_device(device)
     timings = timings or Timings()
     P = samples.target.shape[0]
@@ -459,13 +476,13 @@ def reconstruct_samples(
             key = (
                 None
                 if chart_cache is None
-                else _chart_key(cal, ref, align, band, k, n_candidates, seed)
+                else _chart_key(cal, ref, align, band, k, n_candidates, seed, neighbourhoods)
             )
             if key is not None and key in chart_cache:
                 tiles_al, a, B, B_sat, nb = chart_cache[key]
             else:
                 tiles_al, a, B, B_sat, nb = _chart_side(
-                    chart, cal, ref, align, band, k, n_candidates, seed
+                    chart, cal, ref, align, band, k, n_candidates, seed, neighbourhoods
                 )
                 if key is not None:
                     chart_cache[key] = (tiles_al, a, B, B_sat, nb)
@@ -542,6 +559,7 @@ def reconstruct(
     references: str = "chart",
     clipped: str = "drop",
     device: str = "cpu",
+    neighbourhoods: str = "drawn",
     progress: bool = True,
     extra_files=None,
     tile_size: int | None = None,
@@ -594,6 +612,12 @@ def reconstruct(
         the rounding of the GPU's fused multiply-adds. The locality-aware references' solve
         stays on the CPU. ``"gpu"`` without a usable GPU is an InputError before any reading.
         Saved as ``method.device`` (the device that ran).
+    neighbourhoods
+        ``"drawn"`` (default; the paper's candidate neighbourhoods, from random convex
+        combinations of the references) or ``"cover"`` (also each reference's own k nearest,
+        so every reference is some candidate's: random combinations never come near a lobe
+        far from the others, e.g. the sharpest one): see :func:`reconstruct_samples`. Saved
+        as ``method.neighbourhoods``.
     tile_size, workers, scheduler, resume
         Tiled run (:mod:`pocketrefl.scale`, docs/scale.md; the maps are bit for bit those of
         the in-memory run): tiles of ``tile_size`` texels (a multiple of 8); default: tiles of
@@ -613,7 +637,7 @@ def reconstruct(
         (:mod:`pocketrefl.report.diagnostics`; a tiled run has no per-tile sequences), which
         ``pocketrefl report`` shows. Off by default (the output is then unchanged).
     """
-    check_methods(search, references, clipped)
+    check_methods(search, references, clipped, neighbourhoods)
     ran_on = resolve_device(device)  # an unknown name, or "gpu" without one: before any reading
     if normals and references == "local":
         raise InputError(
@@ -628,8 +652,9 @@ def reconstruct(
         chart = load_chart(cap.chart_spec)
     tile = None if normals else choose_tile_size(cap, resolution, tile_size, workers, scheduler)
     params = TileParams(
-        k, n_candidates, align, repair, seed, band, search, references, clipped, device
-    )
+        k, n_candidates, align, repair, seed, band, search, references, clipped, device,
+        neighbourhoods,
+    )  # fmt: skip
     work = None
     if tile is None:
         with timings.stage("sample"):
@@ -693,6 +718,7 @@ def reconstruct(
                 "search": _search_ran(search, align, diag.get("references"), ran_on),
                 "references": diag.get("references", "chart"),
                 "clipped": clipped,
+                "neighbourhoods": neighbourhoods,
                 "device": "cpu" if diag.get("references") == "local" else ran_on,
                 **({"locality": _json_ready(diag["locality"])} if diag.get("locality") else {}),
                 "reference": diag["reference"],

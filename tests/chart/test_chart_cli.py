@@ -45,3 +45,23 @@ def test_errors_are_one_line_and_exit_2(tmp_path):
     assert "Traceback" not in r.output and not (tmp_path / "c.json").exists()
     r = CliRunner().invoke(main, ["chart", "print", str(tmp_path / "nope.json"), "-o", "x"])
     assert r.exit_code == 2 and "chart file not found" in r.output
+
+
+def test_design_cli_rebuilds_the_default_charts_references(tmp_path):
+    """The default chart's settings as flags, design step 5 included (``--replace``): the same
+    23 references in the same tiles as the shipped file."""
+    out = tmp_path / "d.json"
+    r = CliRunner().invoke(
+        main,
+        ["chart", "design", "--measured", "--threshold", "0", "--max-tiles", "23",
+         "--graph-k", "0", "--farthest", "12", "--resolution", "coarse",
+         "--min-specular", "0.008", "--min-specular-ratio", "0.05",
+         "--replace", "1", "--replace-min-specular", "0.004", "-o", str(out), "--no-progress"],
+    )  # fmt: skip
+    assert r.exit_code == 0, r.output
+    got, shipped = load_chart(out), load_chart()
+    assert [(t.name, list(t.rect_mm)) for t in got.tiles] == [
+        (t.name, list(t.rect_mm)) for t in shipped.tiles
+    ]
+    report = json.loads((tmp_path / "d.design.json").read_text())
+    assert [m["name"] for m in report["materials"] if m["phase"] == "replace"] == ["green-plastic"]

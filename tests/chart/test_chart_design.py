@@ -22,6 +22,7 @@ from pocketrefl.chart.design import (
     lobe_gram,
     read_members,
     reconstruction_errors,
+    replace_redundant,
     select_representatives,
 )
 
@@ -163,6 +164,77 @@ def test_gram_distances_are_eq4():
     D = distances_from_gram(lobe_gram(lobes, resolution="coarse"))
     assert D[0, 1] == pytest.approx(lobe_distance(*lobes, resolution="coarse"), rel=1e-6)
     assert D[0, 0] == 0.0
+
+
+def _naive_replace(V, picks, k):
+    """Step 5 by brute force on the vectors: scipy's NNLS errors, the closest pair by a loop."""
+
+    def errs(pk):
+        out = np.zeros(len(V))
+        for m in range(len(V)):
+            if m in pk:
+                continue
+            near = sorted(pk, key=lambda j: (np.linalg.norm(V[m] - V[j]), pk.index(j)))[:k]
+            res = nnls(V[near].T, V[m])[1]
+            out[m] = res / np.linalg.norm(V[m])
+        return out
+
+    best = None
+    for i in range(len(picks)):
+        for j in range(i + 1, len(picks)):
+            d = np.linalg.norm(V[picks[i]] - V[picks[j]])
+            if best is None or d < best[0]:
+                best = (d, i, j)
+    options = []
+    for slot in (best[1], best[2]):
+        e = errs(picks[:slot] + picks[slot + 1 :])
+        options.append((e.mean(), slot, e))
+    _, slot, e = min(options, key=lambda o: (o[0], o[1]))
+    trial = picks[:slot] + [int(np.argmax(e))] + picks[slot + 1 :]
+    return trial if errs(trial).max() < errs(picks).max() else picks
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 3))
+def test_replace_redundant_matches_the_naive_reference(seed, k):
+    V = _vectors(seed, 14)
+    V[1] = V[0] * 1.01 + 1e-3  # a near-duplicate pair among the picks: the redundant one
+    g = V @ V.T
+    picks = [0, 1, 5, 9, 12]
+    got, swaps = replace_redundant(g, picks, k=k, rounds=1)
+    assert got == _naive_replace(V, picks, k)
+    if swaps:  # in place: every other pick keeps its position (the chart's tile layout)
+        out, new, before, after = swaps[0]
+        assert out in (0, 1) and new not in picks and after < before
+        assert [p for p in got if p != new] == [p for p in picks if p != out]
+        assert got.index(new) == picks.index(out)
+
+
+def test_replace_redundant_stops_when_nothing_improves():
+    # three exact mixtures of two picks: every error is zero, no swap can lower the largest
+    V = np.array([[1.0, 0, 0], [0, 1.0, 0], [1, 1, 0], [2, 1, 0], [1, 3, 0]])
+    got, swaps = replace_redundant(V @ V.T, [0, 1], k=2, rounds=3)
+    assert got == [0, 1] and swaps == []
+    with pytest.raises(InputError, match="distinct indices"):
+        replace_redundant(V @ V.T, [0, 0], k=2)
+
+
+def test_the_default_chart_takes_a_near_mirror_dielectric():
+    # the shipped chart's design step 5 (tools/make_default_chart.py): the first phases pick
+    # among tiles with mean s >= 0.008, which no lobe sharper than chrome's (m = 0.0114)
+    # reaches (the dielectrics' ~4 % Fresnel); one replacement from the tiles with mean
+    # s >= 0.004 puts green-plastic (Beckmann m = 0.0053) where pink-fabric2 was, the more
+    # redundant of the closest pair (beside green-fabric)
+    from pocketrefl.chart import load_chart
+    from pocketrefl.chart.default import default_chart_path
+
+    design = json.loads(default_chart_path().read_text())["design"]
+    assert [(r["out"], r["in"]) for r in design["replaced"]] == [("pink-fabric2", "green-plastic")]
+    assert design["replaced"][0]["max_error_after"] < design["replaced"][0]["max_error_before"]
+    chart = load_chart()
+    assert "green-plastic" in chart.names and "pink-fabric2" not in chart.names
+    ms = [t.descriptor["m"] for t in chart.specular if "m" in t.descriptor]
+    assert min(ms) == pytest.approx(0.005304)
 
 
 @pytest.fixture(scope="module")

@@ -102,7 +102,7 @@ CASES = {
     ),
     "on a tile": (
         _set(["markers", 0], _marker(0, 5.0, 5.0)),
-        ["markers[0].corners_mm", "overlaps tile 'pink-fabric2'"],
+        ["markers[0].corners_mm", "overlaps tile 'green-plastic'"],
     ),
     "on another marker": (
         _set(["markers", 4], _marker(4, 4.0, 66.0)),

@@ -118,6 +118,7 @@ def test_unreliable_estimate_falls_back_to_the_papers_path(capture, runs, monkey
         ("references", "loca", "unknown references 'loca'"),
         ("search", "grids", "unknown search 'grids'"),
         ("clipped", "bounds", "clipped must be one of drop, bound"),
+        ("neighbourhoods", "all", "unknown neighbourhoods 'all'"),
     ],
 )
 def test_unknown_mode_is_refused_before_the_capture_is_read(

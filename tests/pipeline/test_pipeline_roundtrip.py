@@ -181,6 +181,22 @@ def test_deterministic(capture: Path, result, tmp_path: Path):
             )
 
 
+def test_cover_neighbourhoods_hold_every_reference(capture: Path, result):
+    """``neighbourhoods="cover"``: the paper's drawn sets first, then each reference's own
+    k nearest not drawn, so every reference is some candidate's; recorded in the metadata."""
+    cov = reconstruct(capture, None, resolution=RES, progress=False, neighbourhoods="cover")
+    drawn = result.neighbourhoods
+    assert result.svbrdf.metadata["method"]["neighbourhoods"] == "drawn"
+    assert cov.svbrdf.metadata["method"]["neighbourhoods"] == "cover"
+    np.testing.assert_array_equal(cov.neighbourhoods[: len(drawn)], drawn)
+    J = len(load_chart(capture / "chart.json").specular)
+    assert set(drawn.ravel()) != set(range(J))  # here 4 of the 23 are in no drawn set
+    assert set(cov.neighbourhoods.ravel()) == set(range(J))
+    assert cov.svbrdf.metadata["method"]["n_neighbourhoods"] == len(cov.neighbourhoods)
+    # more candidates can only lower each texel's chosen residual (the same fit per set)
+    assert np.all(cov.svbrdf.residual <= result.svbrdf.residual * (1 + 1e-6) + 1e-9)
+
+
 def test_no_align_ablation(capture: Path, tmp_path: Path, errors):
     r = reconstruct(capture, tmp_path / "noalign", resolution=RES, align=False, progress=False)
     doc = json.loads((r.path / "svbrdf.json").read_text())

@@ -74,6 +74,30 @@ def test_nearest_of_a_pure_reference_contains_it():
     assert set(S[:, 0]) == set(range(10))
 
 
+def test_cover_puts_every_reference_in_a_set():
+    # a near-mirror lobe among broad ones (the default chart's tungsten-carbide, the sharpest
+    # reference a chart may hold): uniform points of the hull are never near that vertex, so
+    # the paper's sets leave it out; cover=True adds each reference's own k nearest after the
+    # drawn sets, which stay as they were
+    B = lobes()
+    t = np.arange(B.shape[1])
+    B[0] = 400 * np.exp(-0.5 * ((t - 450) / 2.0) ** 2)
+    drawn = candidate_neighbourhoods(B, k=8)
+    assert not np.any(drawn == 0)
+    S = candidate_neighbourhoods(B, k=8, cover=True)
+    check_sets(S, 23, 8)
+    np.testing.assert_array_equal(S[: len(drawn)], drawn)
+    K = B @ B.T
+    d2 = np.diag(K)[:, None] - 2 * K + np.diag(K)[None, :]
+    for j in range(23):  # brute force: j's own 8 nearest are one of the sets
+        own = np.sort(np.argsort(d2[j], kind="stable")[:8])
+        assert j in own  # itself, at distance 0
+        assert any((S == own).all(axis=1)), j
+    assert set(S.ravel()) == set(range(23))
+    # nothing to add when the drawn sets already hold every reference's own: k >= J
+    np.testing.assert_array_equal(candidate_neighbourhoods(B, k=23, cover=True), [np.arange(23)])
+
+
 def test_saturated_components_ignored():
     B = lobes(J=12, T=300)
     rng = np.random.default_rng(3)

@@ -11,7 +11,7 @@ from rich.markup import escape
 from .errors import PocketreflError
 from .progress import console
 
-__all__ = ["clipped_option", "device_option", "friendly"]
+__all__ = ["clipped_option", "device_option", "friendly", "neighbourhoods_option"]
 
 
 def friendly(fn):
@@ -52,6 +52,22 @@ def clipped_option(default: str):
         show_default=True,
         help="'drop': clipped samples are left out of the fit (the paper); 'bound': their "
         "recorded values are lower bounds on the fit (better on clipped highlights).",
+    )
+
+
+def neighbourhoods_option(default: str):
+    """The ``--neighbourhoods drawn|cover`` option of the commands that reconstruct
+    (``default`` first in the choices): :func:`pocketrefl.pipeline.reconstruct`'s
+    ``neighbourhoods``."""
+    other = "cover" if default == "drawn" else "drawn"
+    return click.option(
+        "--neighbourhoods",
+        type=click.Choice([default, other]),
+        default=default,
+        show_default=True,
+        help="'drawn': the candidate neighbourhoods of random convex combinations of the "
+        "references (the paper); 'cover': also each reference's own k nearest, so every "
+        "reference can be used (random combinations never reach the sharpest lobes).",
     )
 
 

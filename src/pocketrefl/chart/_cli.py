@@ -77,6 +77,20 @@ def chart() -> None:
     show_default=True,
     help="Leave out materials whose share s / (s + d) is under this.",
 )
+@click.option(
+    "--replace",
+    type=int,
+    default=0,
+    show_default=True,
+    help="Then swap up to this many redundant picks (one of the two closest) for the "
+    "worst-reconstructed material, while that lowers the largest error.",
+)
+@click.option(
+    "--replace-min-specular",
+    type=float,
+    default=None,
+    help="The swaps' newcomers need this mean specular albedo [default: --min-specular].",
+)
 @click.option("--name", default=None, help="The chart's name [default: the file's stem].")
 @click.option(
     "--window",
@@ -106,6 +120,8 @@ def design(
     resolution,
     min_specular,
     min_specular_ratio,
+    replace,
+    replace_min_specular,
     name,
     window,
     out,
@@ -129,6 +145,8 @@ def design(
         resolution=resolution,
         min_specular=min_specular,
         min_ratio=min_specular_ratio,
+        replace=replace,
+        replace_min_specular=replace_min_specular,
         name=name or out.stem,
         window_mm=window,
         base=out.parent,

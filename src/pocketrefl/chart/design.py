@@ -7,7 +7,10 @@ member is reconstructed well by local linear embedding over Y:
 2. the first two picks: the pair with the greatest **geodesic** (graph shortest-path) distance;
 3. farthest-point picks under the geodesic distance until ``farthest`` members are picked;
 4. then, one at a time, the member with the greatest **reconstruction error** until every
-   member's error is under ``threshold`` (or ``max_picks`` is reached).
+   member's error is under ``threshold`` (or ``max_picks`` is reached);
+5. optionally (:func:`replace_redundant`, ``design_chart(replace=...)``), a fixed number of
+   tiles: the most redundant pick (one of the two closest picks) gives its place to the member
+   of a wider pool with the greatest error, while that lowers the pool's largest error.
 
 The reconstruction error of member m (the local linear model of Eq. 3, as the reconstruction
 solves it, Eq. 14): its K nearest picks F(m) under E, non-negative weights u by Lawson–Hanson,
@@ -55,6 +58,7 @@ __all__ = [
     "geodesic_pair",
     "reconstruction_errors",
     "select_representatives",
+    "replace_redundant",
     "read_members",
     "design_chart",
     "THRESHOLDS",
@@ -320,6 +324,63 @@ def select_representatives(
     )
 
 
+def replace_redundant(
+    gram: ArrayLike, picks: Sequence[int], *, k: int = 8, rounds: int = 1
+) -> tuple[list[int], list[tuple[int, int, float, float]]]:
+    """Swap redundant picks for the worst-reconstructed members (design step 5).
+
+    Each round takes the two picks closest under E (Eq. 4), drops the one whose absence leaves
+    the smaller mean error, and puts in its place (same position in ``picks``, so the chart's
+    layout keeps every other tile where it was) the member with the greatest error without it;
+    the swap is kept only if the largest error over all members falls, else the rounds stop.
+    The members are those of ``gram``: pass the pool the newcomers may come from (a chart
+    designed among strong specular tiles can take a near-mirror dielectric here, whose
+    Fresnel-limited specular albedo kept it out of the first phases).
+
+    Parameters
+    ----------
+    gram
+        (N, N) Gram matrix of the pool's lobes (:func:`lobe_gram`); ``picks`` index into it.
+    picks
+        The design's picks.
+    k
+        Neighbourhood size of the reconstruction error.
+    rounds
+        Most swaps.
+
+    Returns
+    -------
+    picks, swaps
+        The new picks, and per swap (dropped, added, largest error before, after).
+    """
+    g = np.asarray(gram, dtype=np.float64)
+    D = distances_from_gram(g)
+    picks = [int(p) for p in picks]
+    if len(set(picks)) != len(picks) or not all(0 <= p < len(g) for p in picks):
+        raise InputError("picks must be distinct indices into gram", field="picks", value=picks)
+    errors = reconstruction_errors(g, picks, k=k, D=D)
+    swaps: list[tuple[int, int, float, float]] = []
+    for _ in range(int(rounds)):
+        if len(picks) < 2 or len(picks) >= len(g):
+            break
+        Dp = D[np.ix_(picks, picks)] + np.diag(np.full(len(picks), np.inf))
+        a, b = np.unravel_index(int(np.argmin(Dp)), Dp.shape)
+        options = []
+        for slot in sorted((int(a), int(b))):
+            rest = picks[:slot] + picks[slot + 1 :]
+            e = reconstruction_errors(g, rest, k=k, D=D)
+            options.append((float(np.mean(e)), slot, e))
+        _, slot, e = min(options, key=lambda o: (o[0], o[1]))
+        new = int(np.argmax(e))
+        trial = picks[:slot] + [new] + picks[slot + 1 :]
+        e_trial = reconstruction_errors(g, trial, k=k, D=D)
+        if not np.max(e_trial) < np.max(errors):
+            break
+        swaps.append((picks[slot], new, float(np.max(errors)), float(np.max(e_trial))))
+        picks, errors = trial, e_trial
+    return picks, swaps
+
+
 # ---- from a database to a chart ---------------------------------------------------------------
 
 #: Thresholds of the count-vs-threshold table of a design report.
@@ -327,7 +388,10 @@ THRESHOLDS = (0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1, 0.12, 0.15, 0.2)
 
 #: :func:`design_chart` settings of the shipped default chart (``tools/make_default_chart.py``,
 #: from the database's measured materials): direct Eq. 4 distances, 12 farthest points, then
-#: maximum error up to 23 references, among tiles with a usable specular part.
+#: maximum error up to 23 references, among tiles with a usable specular part (mean s >= 0.008),
+#: then one replacement (step 5) whose newcomer may be a near-mirror dielectric (mean s >=
+#: 0.004: a dielectric's specular albedo is its ~4 % Fresnel reflectance, so the 0.008 floor
+#: kept out every lobe sharper than chrome's, and those were the chart's worst-reconstructed).
 DEFAULT_CHART_SETTINGS: dict[str, Any] = {
     "threshold": 0.0,
     "max_tiles": 23,
@@ -337,6 +401,8 @@ DEFAULT_CHART_SETTINGS: dict[str, Any] = {
     "resolution": "coarse",
     "min_specular": 0.008,
     "min_ratio": 0.05,
+    "replace": 1,
+    "replace_min_specular": 0.004,
 }
 
 
@@ -415,6 +481,8 @@ def design_chart(
     resolution: Any = "default",
     min_specular: float = 0.0,
     min_ratio: float = 0.0,
+    replace: int = 0,
+    replace_min_specular: float | None = None,
     thresholds: Sequence[float] = THRESHOLDS,
     name: str = "designed",
     window_mm: Sequence[float] = (100.0, 100.0),
@@ -437,6 +505,10 @@ def design_chart(
         Materials whose mean specular albedo s is under ``min_specular``, or whose share
         s / (s + d) is under ``min_ratio``, are too faint to serve as a tile: they are left out
         of the design (their errors are still reported).
+    replace, replace_min_specular
+        Rounds of :func:`replace_redundant` after the picks (0: none), its newcomers drawn from
+        the materials with mean s of at least ``replace_min_specular`` (default
+        ``min_specular``) and a share of at least ``min_ratio``.
     thresholds
         Thresholds of the report's count table.
     name, window_mm
@@ -475,6 +547,28 @@ def design_chart(
     if max_tiles is not None:
         n = min(n, int(max_tiles))
     picks = [int(eligible[i]) for i in run.picks[:n]]
+    phases = list(run.phases[:n])
+    swaps: list[dict[str, Any]] = []
+    replace_lo = min_specular if replace_min_specular is None else float(replace_min_specular)
+    if replace:
+        pool = np.flatnonzero((s >= replace_lo) & (ratio >= min_ratio) & (s > 0))
+        pool = np.union1d(pool, picks)
+        at = {int(m): i for i, m in enumerate(pool)}
+        new_picks, done = replace_redundant(
+            gram[np.ix_(pool, pool)], [at[p] for p in picks], k=k, rounds=replace
+        )
+        for out_, in_, before, after in done:
+            slot = [at[p] for p in picks].index(out_)
+            phases[slot] = "replace"
+            swaps.append(
+                {
+                    "out": materials[int(pool[out_])].name,
+                    "in": materials[int(pool[in_])].name,
+                    "max_error_before": before,
+                    "max_error_after": after,
+                }
+            )
+        picks = [int(pool[i]) for i in new_picks]
     errors = reconstruction_errors(gram, picks, k=k)
     n_tiles = n + 1
     cells = grid_cells(n_tiles)
@@ -513,6 +607,11 @@ def design_chart(
         "resolution": resolution if isinstance(resolution, str) else list(resolution),
         "min_specular": float(min_specular),
         "min_ratio": float(min_ratio),
+        **(
+            {"replace": int(replace), "replace_min_specular": float(replace_lo)}
+            if replace
+            else {}
+        ),
     }
     summary = {
         "database_size": len(materials),
@@ -522,6 +621,7 @@ def design_chart(
         "max_error": float(np.max(errors[eligible])),
         "mean_error_non_chart": float(np.mean(rest)) if rest.size else 0.0,
         "max_error_non_chart": float(np.max(rest)) if rest.size else 0.0,
+        **({"replaced": swaps} if replace else {}),
     }
     chart = {
         "format": "pocketrefl-chart/1",
@@ -547,7 +647,7 @@ def design_chart(
                 "error": float(errors[i]),
                 "eligible": i in candidates,
                 "pick": order.get(i),
-                "phase": run.phases[order[i]] if i in order else None,
+                "phase": phases[order[i]] if i in order else None,
                 "s": float(s[i]),
                 "d": float(d[i]),
             }

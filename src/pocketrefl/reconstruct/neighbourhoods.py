@@ -4,6 +4,13 @@ The reconstruction (Eq. 14) fits a pixel with the k nearest reference lobes of i
 lobe. Instead of searching all C(J, k) subsets, the paper pre-computes once per chart a small
 list of *candidate* neighbourhoods: the k nearest references of 10,000 random convex
 combinations of the reference responses, de-duplicated (about 20 sets for k = 8, J = 23).
+
+Uniform points of the convex hull are seldom near its vertices, so a reference far from the
+others (the sharpest lobe of a chart) can be in none of the sets, and no pixel can then use
+it: on the default chart 10,000 draws never give tungsten-carbide, so the tungsten-carbide
+texels of the validation come out 10.9 % off over the observed pairs although the chart holds
+their lobe. ``cover=True`` adds each reference's own k nearest (the vertices of the hull are
+convex combinations too) to the drawn sets, so every reference is in at least one.
 """
 
 from __future__ import annotations
@@ -73,6 +80,7 @@ def candidate_neighbourhoods(
     seed: int = 0,
     min_support: int | None = None,
     B_sat: ArrayLike | None = None,
+    cover: bool = False,
 ) -> NDArray[np.int64]:
     """Candidate neighbourhoods of the reference lobes (Ren et al. 2011, §5, after Eq. 14).
 
@@ -102,6 +110,10 @@ def candidate_neighbourhoods(
         Saturated components of the references; components saturated in *any* reference are
         left out of the distances. By default every component is used (saturated runs are
         expected to hold their Gaussian fill for matching, method.md §4.5).
+    cover : bool, default False
+        Also the k nearest references of each reference itself (the hull's vertices), so that
+        every reference is in some set; those not drawn come after the drawn ones, in
+        reference order. False: the paper's sets only.
 
     Returns
     -------
@@ -154,4 +166,18 @@ def candidate_neighbourhoods(
     sets, counts = np.unique(nearest, axis=0, return_counts=True)
     # most frequent first; np.unique already ordered the rows lexicographically (stable sort)
     order = np.argsort(-counts, kind="stable")
-    return np.ascontiguousarray(sets[order], dtype=np.int64)
+    sets = sets[order]
+    if cover:
+        # w = e_j: ||b_j - b_i||^2 = K_jj - 2 K_ji + K_ii; b_j itself first (distance 0)
+        d2v = np.diag(K)[:, None] - 2.0 * K + np.diag(K)[None, :]
+        own = np.argsort(d2v, axis=1, kind="stable")[:, :k]
+        own.sort(axis=1)
+        seen = {tuple(r) for r in sets.tolist()}
+        extra = []
+        for r in own.tolist():
+            if tuple(r) not in seen:
+                seen.add(tuple(r))
+                extra.append(r)
+        if extra:
+            sets = np.vstack([sets, np.array(extra, dtype=sets.dtype)])
+    return np.ascontiguousarray(sets, dtype=np.int64)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .._shared.cli import clipped_option, device_option, friendly
+from .._shared.cli import clipped_option, device_option, friendly, neighbourhoods_option
 from .._shared.progress import console
 
 __all__ = ["scale_options", "scale_kwargs", "batch"]
@@ -72,6 +72,7 @@ def scale_kwargs(tile_size, workers, scheduler, no_resume) -> dict:
     help="As `pocketrefl reconstruct --references`.",
 )
 @clipped_option("drop")
+@neighbourhoods_option("drawn")
 @device_option
 @scale_options
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
@@ -84,6 +85,7 @@ def batch(
     search,
     references,
     clipped,
+    neighbourhoods,
     device,
     tile_size,
     workers,
@@ -102,6 +104,7 @@ def batch(
         search=search,
         references=references,
         clipped=clipped,
+        neighbourhoods=neighbourhoods,
         device=device,
         progress=not no_progress,
         **scale_kwargs(tile_size, workers, scheduler, no_resume),

@@ -81,6 +81,7 @@ class TileParams:
     references: str = "chart"
     clipped: str = "drop"
     device: str = "cpu"
+    neighbourhoods: str = "drawn"
 
 
 def work_folder(out: str | Path) -> Path:

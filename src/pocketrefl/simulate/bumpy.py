@@ -32,12 +32,13 @@ __all__ = [
 ]
 
 BUMPY_MATERIALS = {
-    "diffuse": ("pink-fabric2", [0.55, 0.5, 0.45]),
+    "diffuse": ("green-fabric", [0.55, 0.5, 0.45]),
     "metallic": ("nickel", None),
 }
 """Material name → (the chart reference giving its lobe, diffuse albedo or None: the
 reference's own). ``diffuse``: a matte paint (albedo 0.5) with the broad, faint lobe of
-pink-fabric2 (Beckmann m = 0.55);
+green-fabric (Beckmann m = 0.56; pink-fabric2's, m = 0.55, before the default chart gave that
+tile to green-plastic);
 ``metallic``: the nickel reference itself."""
 
 BUMPY_TUBE_MM = 1000.0

@@ -98,11 +98,13 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "k=12": {"k": 12},
     "no repair": {"repair": False},
     # the chart's references rendered at every texel with the camera and light path estimated
-    # from the capture (pocketrefl.reconstruct.locality): the project's answer to locality
-    "local": {"references": "local"},
+    # from the capture (pocketrefl.reconstruct.locality): the project's answer to locality;
+    # with candidate neighbourhoods that hold every reference (the drawn ones never hold the
+    # chart's sharpest lobes)
+    "local": {"references": "local", "neighbourhoods": "cover"},
     # clipped samples as lower bounds on the fit instead of dropped (solve_pixels, clipped=)
     "bound": {"clipped": "bound"},
-    "local+bound": {"references": "local", "clipped": "bound"},
+    "local+bound": {"references": "local", "clipped": "bound", "neighbourhoods": "cover"},
 }
 #: The variants of every sweep case: the paper's method (the baseline) and the project's.
 SWEEP_VARIANTS = ("paper", "local", "local+bound")
