@@ -146,6 +146,7 @@ LOCAL_BLOCK = 512
 #: copper-polished 0.15, 9-45 %; the brushed metals 0.07, 2 %).
 WHITE_CLIP_WARN = 0.1
 
+
 def _align_chunked(ref, match, calibrated, flags, band, bar, label, device="cpu"):
     """:func:`align_batch` over all pixels at once, with a progress bar over its chunks (one
     call: on the GPU its scratch is allocated once, not once per chunk)."""

@@ -6,6 +6,7 @@ The chart is what the capture is simulated with (pocketrefl.chart.load_chart's d
 for the run); VARIANTS gains 'local+bound+drawn', the project's variant with the paper's
 candidate neighbourhoods, for the attribution of the two changes.
 """
+
 import sys
 from pathlib import Path
 
@@ -26,5 +27,9 @@ def plan(quick=False, parts=P.PARTS):
 
 
 P.plan = plan
-P.VARIANTS["local+bound+drawn"] = {"references": "local", "clipped": "bound", "neighbourhoods": "drawn"}
+P.VARIANTS["local+bound+drawn"] = {
+    "references": "local",
+    "clipped": "bound",
+    "neighbourhoods": "drawn",
+}
 P.run_validation(out, parts=["main"], progress=False, json_path=Path(out) / "v.json")

@@ -41,16 +41,23 @@ def friendly(fn):
     return wrapper
 
 
+def _two_modes(flag: str, modes: tuple[str, str], default: str, help: str):
+    """A ``--flag a|b`` option with ``default`` first in the choices (the commands differ in
+    which mode they default to)."""
+    other = modes[1] if default == modes[0] else modes[0]
+    return click.option(
+        flag, type=click.Choice([default, other]), default=default, show_default=True, help=help
+    )
+
+
 def clipped_option(default: str):
     """The ``--clipped drop|bound`` option of the commands that reconstruct (``default`` first
     in the choices): :func:`pocketrefl.pipeline.reconstruct`'s ``clipped``."""
-    other = "bound" if default == "drop" else "drop"
-    return click.option(
+    return _two_modes(
         "--clipped",
-        type=click.Choice([default, other]),
-        default=default,
-        show_default=True,
-        help="'drop': clipped samples are left out of the fit (the paper); 'bound': their "
+        ("drop", "bound"),
+        default,
+        "'drop': clipped samples are left out of the fit (the paper); 'bound': their "
         "recorded values are lower bounds on the fit (better on clipped highlights).",
     )
 
@@ -59,13 +66,11 @@ def neighbourhoods_option(default: str):
     """The ``--neighbourhoods drawn|cover`` option of the commands that reconstruct
     (``default`` first in the choices): :func:`pocketrefl.pipeline.reconstruct`'s
     ``neighbourhoods``."""
-    other = "cover" if default == "drawn" else "drawn"
-    return click.option(
+    return _two_modes(
         "--neighbourhoods",
-        type=click.Choice([default, other]),
-        default=default,
-        show_default=True,
-        help="'drawn': the candidate neighbourhoods of random convex combinations of the "
+        ("drawn", "cover"),
+        default,
+        "'drawn': the candidate neighbourhoods of random convex combinations of the "
         "references (the paper); 'cover': also each reference's own k nearest, so every "
         "reference can be used (random combinations never reach the sharpest lobes).",
     )

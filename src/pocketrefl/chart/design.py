@@ -607,11 +607,7 @@ def design_chart(
         "resolution": resolution if isinstance(resolution, str) else list(resolution),
         "min_specular": float(min_specular),
         "min_ratio": float(min_ratio),
-        **(
-            {"replace": int(replace), "replace_min_specular": float(replace_lo)}
-            if replace
-            else {}
-        ),
+        **({"replace": int(replace), "replace_min_specular": float(replace_lo)} if replace else {}),
     }
     summary = {
         "database_size": len(materials),
