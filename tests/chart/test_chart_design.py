@@ -260,6 +260,27 @@ def test_design_chart_is_a_valid_chart_with_markers(metals, tmp_path):
     assert max(m["error"] for m in report["materials"]) == pytest.approx(report["max_error"])
 
 
+def test_design_chart_replacements_are_in_place_round_after_round():
+    # the whole database, 4 rounds from every material: each swap puts its newcomer in the
+    # tile of the one it drops, so replaying the recorded swaps on the chart without them
+    # gives the chart with them, tile for tile (two rounds here; the second drops a newcomer)
+    db = load_database()
+    kw = dict(threshold=0.0, max_tiles=23, graph_k=None, farthest=12, resolution="coarse")
+    kw.update(min_specular=0.008, min_ratio=0.05)
+    before, _ = design_chart(db, **kw)
+    after, report = design_chart(db, replace=4, replace_min_specular=0.0, **kw)
+    names = [t["name"] for t in before["tiles"]]
+    swaps = after["design"]["replaced"]
+    assert len(swaps) >= 2
+    for sw in swaps:
+        names[names.index(sw["out"])] = sw["in"]
+        assert sw["max_error_after"] < sw["max_error_before"]
+    assert names == [t["name"] for t in after["tiles"]]
+    assert [t["rect_mm"] for t in after["tiles"]] == [t["rect_mm"] for t in before["tiles"]]
+    phases = {m["name"]: m["phase"] for m in report["materials"]}
+    assert {phases[sw["in"]] for sw in swaps if sw["in"] in names} == {"replace"}
+
+
 def test_design_from_a_folder_of_merl_files(tmp_path):
     mats = load_database(category="metal")[:4]
     folder = tmp_path / "merl"

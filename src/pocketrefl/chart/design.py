@@ -554,11 +554,11 @@ def design_chart(
         pool = np.flatnonzero((s >= replace_lo) & (ratio >= min_ratio) & (s > 0))
         pool = np.union1d(pool, picks)
         at = {int(m): i for i, m in enumerate(pool)}
-        new_picks, done = replace_redundant(
-            gram[np.ix_(pool, pool)], [at[p] for p in picks], k=k, rounds=replace
-        )
+        cur = [at[p] for p in picks]
+        new_picks, done = replace_redundant(gram[np.ix_(pool, pool)], cur, k=k, rounds=replace)
         for out_, in_, before, after in done:
-            slot = [at[p] for p in picks].index(out_)
+            slot = cur.index(out_)  # the swaps are in place: the newcomer takes that tile
+            cur[slot] = in_
             phases[slot] = "replace"
             swaps.append(
                 {
