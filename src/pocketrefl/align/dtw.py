@@ -420,15 +420,16 @@ def align_batch(
     else:
         step = P if progress is None else CHUNK
         for a in range(0, P, step):
-            s = slice(a, min(a + step, P))
+            b = min(a + step, P)
+            s = slice(a, b)
             # One share of whole lane groups per thread (numba's prange schedule is static).
-            nchunks = max(1, min(numba.get_num_threads(), -(-len(q[s]) // _kernels.LANES)))
+            nchunks = max(1, min(numba.get_num_threads(), -(-(b - a) // _kernels.LANES)))
             _kernels.align_batch_kernel(
                 p3, q[s], use_tau, tau_f, lam_f, width, x[s], f[s],
                 warped[s], out_flags[s], pos[s], cost[s], relaxed[s], nchunks,
             )  # fmt: skip
             if progress is not None:
-                progress(len(q[s]))
+                progress(b - a)
     return AlignResult(
         warped=warped[:, :, 0] if squeeze else warped,
         flags=out_flags,

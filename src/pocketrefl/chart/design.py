@@ -530,7 +530,11 @@ def design_chart(
     s = np.array([sp.s.mean() for sp in splits])
     d = np.array([sp.d.mean() for sp in splits])
     ratio = np.divide(s, s + d, out=np.zeros_like(s), where=(s + d) > 0)
-    eligible = np.flatnonzero((s >= min_specular) & (ratio >= min_ratio) & (s > 0))
+
+    def usable(lo: float) -> NDArray[np.int64]:  # materials strong enough for a tile
+        return np.flatnonzero((s >= lo) & (ratio >= min_ratio) & (s > 0))
+
+    eligible = usable(min_specular)
     if len(eligible) < 2:
         raise InputError(
             f"only {len(eligible)} material(s) have a specular part strong enough for a tile",
@@ -551,11 +555,10 @@ def design_chart(
     swaps: list[dict[str, Any]] = []
     replace_lo = min_specular if replace_min_specular is None else float(replace_min_specular)
     if replace:
-        pool = np.flatnonzero((s >= replace_lo) & (ratio >= min_ratio) & (s > 0))
-        pool = np.union1d(pool, picks)
+        pool = np.union1d(usable(replace_lo), picks)
         at = {int(m): i for i, m in enumerate(pool)}
         cur = [at[p] for p in picks]
-        new_picks, done = replace_redundant(gram[np.ix_(pool, pool)], cur, k=k, rounds=replace)
+        _, done = replace_redundant(gram[np.ix_(pool, pool)], cur, k=k, rounds=replace)
         for out_, in_, before, after in done:
             slot = cur.index(out_)  # the swaps are in place: the newcomer takes that tile
             cur[slot] = in_
@@ -568,7 +571,7 @@ def design_chart(
                     "max_error_after": after,
                 }
             )
-        picks = [int(pool[i]) for i in new_picks]
+        picks = [int(pool[i]) for i in cur]
     errors = reconstruction_errors(gram, picks, k=k)
     n_tiles = n + 1
     cells = grid_cells(n_tiles)

@@ -72,6 +72,16 @@ def random_convex_weights(
     return E / E.sum(axis=1, keepdims=True)
 
 
+def _nearest(W: NDArray[np.float64], K: NDArray[np.float64], k: int) -> NDArray[np.int64]:
+    """The k references nearest to each combination ``c = W[s] @ b``, each row sorted, from the
+    Gram matrix K alone: ``||c - b_j||^2 = w.K.w - 2 (K w)_j + K_jj``."""
+    KW = W @ K  # (samples, J), K symmetric
+    d2 = np.einsum("sj,sj->s", KW, W)[:, None] - 2.0 * KW + np.diag(K)[None, :]
+    nearest = np.argsort(d2, axis=1, kind="stable")[:, :k]
+    nearest.sort(axis=1)
+    return nearest
+
+
 def candidate_neighbourhoods(
     B: ArrayLike,
     *,
@@ -159,22 +169,13 @@ def candidate_neighbourhoods(
     K = Bv @ Bv.T
     rng = np.random.default_rng(seed)
     W = random_convex_weights(J, samples, rng, min_support=min_support)
-    KW = W @ K  # (samples, J), K symmetric
-    d2 = np.einsum("sj,sj->s", KW, W)[:, None] - 2.0 * KW + np.diag(K)[None, :]
-    nearest = np.argsort(d2, axis=1, kind="stable")[:, :k]
-    nearest.sort(axis=1)
-    sets, counts = np.unique(nearest, axis=0, return_counts=True)
+    sets, counts = np.unique(_nearest(W, K, k), axis=0, return_counts=True)
     # most frequent first; np.unique already ordered the rows lexicographically (stable sort)
-    order = np.argsort(-counts, kind="stable")
-    sets = sets[order]
-    if cover:
-        # w = e_j: ||b_j - b_i||^2 = K_jj - 2 K_ji + K_ii; b_j itself first (distance 0)
-        d2v = np.diag(K)[:, None] - 2.0 * K + np.diag(K)[None, :]
-        own = np.argsort(d2v, axis=1, kind="stable")[:, :k]
-        own.sort(axis=1)
+    sets = sets[np.argsort(-counts, kind="stable")]
+    if cover:  # w = e_j: each reference's own k nearest (itself among them, at distance 0)
         seen = {tuple(r) for r in sets.tolist()}
         extra = []
-        for r in own.tolist():
+        for r in _nearest(np.eye(J), K, k).tolist():
             if tuple(r) not in seen:
                 seen.add(tuple(r))
                 extra.append(r)
