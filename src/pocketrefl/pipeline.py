@@ -292,7 +292,9 @@ def _solve_local(refs, cal: Calibrated, samples, nb, bar, clipped="drop") -> Sol
     """:func:`solve_pixels_local` over blocks of rows, each against its texels' own a and B
     (``samples`` may be a window of the map: ``extra["window"]``, pocketrefl.scale)."""
     from .reconstruct.locality import leave_out_unobserved
-    from .reconstruct.solve import solve_pixels_local
+    from .reconstruct.solve import bounded_components, check_clipped, solve_pixels_local
+
+    bounded = check_clipped(clipped)
 
     wr0, wc0 = samples.extra.get("window", (0, 0))
     ry, rx = samples.resolution
@@ -303,7 +305,12 @@ def _solve_local(refs, cal: Calibrated, samples, nb, bar, clipped="drop") -> Sol
         r1 = min(ry, r0 + rows_per_block)
         a, B = refs.rows(wr0 + r0, wr0 + r1, wc0, wc0 + rx)
         sl = slice(r0 * rx, r1 * rx)
-        leave_out_unobserved(B, cal.target_valid[sl], refs.support)
+        # a reference is left out where the fit reads nothing of its highlight: with bounds,
+        # its clipped frames are read (a white metal's sharp lobes peak only there)
+        read = cal.target_valid[sl]
+        if bounded:
+            read = read | bounded_components(cal.target[sl], ~read)
+        leave_out_unobserved(B, read, refs.support)
         parts.append(
             solve_pixels_local(
                 a,

@@ -111,7 +111,7 @@ def solve_pixels_naive(a, B, R, neighbourhoods, *, B_sat=None, R_sat=None, n_col
 
 
 def bounded_scores_naive(
-    a, B, r, neighbourhoods, *, B_sat=None, r_sat=None, n_colour=10, overshoot=1e-3, near=0.75
+    a, B, r, neighbourhoods, *, overshoot, near, B_sat=None, r_sat=None, n_colour=10
 ):
     """The ``clipped="bound"`` objective of every candidate, by a generic convex solver.
 

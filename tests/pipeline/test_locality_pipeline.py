@@ -141,3 +141,24 @@ def test_unknown_mode_is_refused_before_the_capture_is_read(
         pipeline.check_methods(
             **{"search": "grid", "references": "chart", "clipped": "drop", option: value}
         )
+
+
+def test_a_bounded_run_reads_its_clipped_frames(capture, monkeypatch):
+    """With ``clipped="bound"`` the references are left out only where the fit reads nothing of
+    their highlight: the frames passed as read are the valid ones plus the clipped ones that
+    carry a bound (more than ``drop`` passes: brass clips here), never fewer."""
+    import pocketrefl.reconstruct.locality as L
+
+    seen = {}
+    orig = L.leave_out_unobserved
+
+    def record(B, valid, support):
+        seen.setdefault(mode, []).append(valid.copy())
+        return orig(B, valid, support)
+
+    monkeypatch.setattr(L, "leave_out_unobserved", record)
+    for mode in ("drop", "bound"):
+        reconstruct(capture, None, resolution=RES, references="local", clipped=mode, progress=False)
+    drop, bound = (np.concatenate(seen[m]) for m in ("drop", "bound"))
+    assert np.all(bound >= drop)
+    assert bound.sum() > drop.sum()

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from pocketrefl import InputError
+from pocketrefl.reconstruct import _kernels
 from pocketrefl.reconstruct.neighbourhoods import candidate_neighbourhoods
 from pocketrefl.reconstruct.solve import solve_pixels, solve_pixels_local
 
@@ -23,6 +24,8 @@ from nnls_naive import bounded_scores_naive  # noqa: E402
 from test_solve import FIELDS, compact_lobes, synthesize  # noqa: E402
 
 T, J, K = 400, 14, 5
+# the kernel's constants, which the generic solver is handed
+KERNEL = {"overshoot": _kernels.BOUND_OVERSHOOT, "near": _kernels.CLIP_NEAR}
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +63,9 @@ def test_bounded_fit_reaches_the_convex_optimum(chart):
     res = solve_pixels(a, B, R, R_sat=sat, neighbourhoods=nb, clipped="bound")
     drop = solve_pixels(a, B, R, R_sat=sat, neighbourhoods=nb)
     for p in range(R.shape[0]):
-        scores, _, (d0, s0), objective = bounded_scores_naive(a, B, R[p], nb, r_sat=sat[p])
+        scores, _, (d0, s0), objective = bounded_scores_naive(
+            a, B, R[p], nb, r_sat=sat[p], **KERNEL
+        )
         nv = T - res.n_dropped[p]
         got = res.residual_rms[p] ** 2 * 3  # objective / nv
         # the active set is exact, L-BFGS-B approximate: never worse than it, and close
@@ -86,14 +91,14 @@ def test_bounds_skip_the_frames_a_reference_saturates(chart):
     B_sat[nb[1][1], 150:160] = True
     res = solve_pixels(a, B, R, B_sat=B_sat, R_sat=sat, neighbourhoods=nb, clipped="bound")
     for p in range(R.shape[0]):
-        scores, _, _, _ = bounded_scores_naive(a, B, R[p], nb, B_sat=B_sat, r_sat=sat[p])
+        scores, _, _, _ = bounded_scores_naive(a, B, R[p], nb, B_sat=B_sat, r_sat=sat[p], **KERNEL)
         got = res.residual_rms[p] ** 2 * 3
         assert scores.min() * (1 - 1e-4) <= got <= scores.min() * (1 + 1e-6) + 1e-14
 
 
 def test_exact_clipped_pixels_are_recovered(chart):
     """Noise-free model pixels, clipped: the truth meets every bound, so it is the optimum up
-    to the overshoot term (weight 1e-3 above the bounds), which moves it a little."""
+    to the overshoot term (weight ``BOUND_OVERSHOOT`` above the bounds), which moves it a little."""
     a, B, nb = chart
     rng = np.random.default_rng(5)
     R, truth = synthesize(a, B, nb, 20, rng)
@@ -257,3 +262,26 @@ def test_clipped_all_counts_the_frames_clipped_in_every_channel(chart):
     # nothing flagged, nothing counted
     none = solve_pixels(a, B, np.where(sat[..., None], 0.0, R), neighbourhoods=nb)
     assert not none.n_clipped_all.any()
+
+
+def test_bounded_components_follow_the_kernels_rule():
+    """``bounded_components`` (numpy) flags exactly the components the kernel reads a bound or a
+    measurement from (``_kernels.clipped_values``' kind > 0 in some channel): flagged, with a
+    finite brightest channel > 0; zero, negative, NaN and inf samples say nothing."""
+    from pocketrefl.reconstruct.solve import bounded_components
+
+    rng = np.random.default_rng(11)
+    P, Tn = 7, 300
+    R = rng.uniform(-0.2, 1.0, (P, Tn, 3))
+    pick = rng.random((P, Tn, 3))
+    R[pick < 0.05] = np.nan
+    R[(pick >= 0.05) & (pick < 0.08)] = 0.0
+    R[(pick >= 0.08) & (pick < 0.09)] = np.inf
+    R[:, :10] = np.nan  # every channel NaN
+    sat = rng.random((P, Tn)) < 0.5
+    out = np.empty(R.shape)
+    kind = np.empty(R.shape, np.uint8)
+    _kernels.clipped_values(R, sat.astype(np.uint8), out, kind)
+    got = bounded_components(R.astype(np.float32), sat)
+    np.testing.assert_array_equal(got, (kind > 0).any(axis=2))
+    assert got.any() and (sat & ~got).any()

@@ -279,3 +279,24 @@ def tiny_capture_samples(tmp_path_factory):
     cap = load_capture(out)
     chart = load_chart(cap.chart_spec)
     return sample_capture(cap, chart=chart, resolution=8, progress=False), chart
+
+
+def test_a_bounded_fit_keeps_references_peaking_in_clipped_frames():
+    """With ``clipped="bound"`` the pipeline passes the clipped frames that carry a bound as
+    read (``bounded_components``): a sharp reference peaking inside a texel's clipped run is
+    kept; where the clipped run holds no value (an invalid, all-NaN run) it is still left out."""
+    from pocketrefl.reconstruct.solve import bounded_components
+
+    T = 60
+    t = np.arange(T)
+    sharp = np.exp(-0.5 * ((t - 30) / 1.0) ** 2)
+    broad = np.exp(-0.5 * ((t - 30) / 15.0) ** 2)
+    B = np.stack([np.stack([sharp, broad])] * 2)  # (2 texels, 2 refs, T)
+    R = np.ones((2, T, 3), np.float32)
+    valid = np.ones((2, T), bool)
+    valid[:, 27:34] = False  # both clipped over the sharp peak
+    R[1, 27:34] = np.nan  # texel 1: those frames hold nothing
+    read = valid | bounded_components(R, ~valid)
+    np.testing.assert_array_equal(read[0], True)
+    out = leave_out_unobserved(B, read, 0.1)
+    np.testing.assert_array_equal(out, [[False, False], [True, False]])

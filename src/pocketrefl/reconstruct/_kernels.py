@@ -45,10 +45,15 @@ BOUND_ITERATIONS = 12
 # for its shortfall below: a weak prior that a highlight is not far above the clip level. It
 # makes the minimiser unique (a lobe seen only in clipped frames would otherwise grow without
 # limit at no cost) and keeps a chart lobe too peaked for a long clipped run from overshooting
-# it many times over. Measured: 1e-6 let such fits blow up (synthetic sharp highlights, model
-# error 5x the paper's); 1e-2 pulled the validation's clipped metals back down (copper 43 ->
-# 59 %, aluminium 186 -> 256 % observed); 1e-3 did neither (tests/reconstruct/test_bounds.py).
-BOUND_OVERSHOOT = 1e-3
+# it many times over. Measured on the main validation case (local+bound, the references
+# peaking in clipped frames kept: pipeline._solve_local), mean / worst % observed: 1e-3 5.34 /
+# 227.5, 3e-4 4.96 / 209.3, 1e-4 4.77 / 191.9, 3e-5 4.59 / 171.6, 1e-5 4.44 / 147.4, 1e-6 5.41 /
+# 177.4. Below 3e-4 the white metals (silver, aluminium: every channel clipped in 30 % of the
+# frames) gain and the others that clip lose (copper-polished 5.9 -> 10.1 -> 24.8 %,
+# nickel-polished 6.6 -> 8.2 -> 37.9 % at 1e-4, 3e-5 and 1e-5); at 3e-4 no material is worse
+# than at 1e-3 (docs/research/clipping/REPORT.md). 1e-6 also let synthetic sharp highlights
+# blow up (tests/reconstruct/test_bounds.py).
+BOUND_OVERSHOOT = 3e-4
 # A flagged sample's channels within this fraction of its brightest are taken as clipped too
 # (lower bounds); the dimmer ones as measurements (``clipped_values``).
 CLIP_NEAR = 0.75

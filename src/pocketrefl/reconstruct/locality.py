@@ -191,14 +191,20 @@ def leave_out_unobserved(
     times its largest over all frames peaks where the texel is clipped (or dark): its valid
     frames see only its tails, and the fit, which drops the clipped frames (Eq. 14), could give
     it any weight (measured: gold-polished with 225 frames got chrome at 2046, a specular
-    coefficient 26x too large). Such a reference is left out at that texel.
+    coefficient 26x too large). Such a reference is left out at that texel. A fit that reads
+    the clipped frames as lower bounds (``clipped="bound"``) passes them as valid here
+    (:func:`~pocketrefl.reconstruct.solve.bounded_components`): the bounds hold such a lobe at
+    least at the clip level and the overshoot prior keeps it from growing without limit, and
+    leaving it out took from the white metals exactly the sharp lobes their highlights need
+    (main validation case: silver-polished 256.7 -> 227.5 %, copper-polished 47.4 -> 16.4 %
+    observed when they are kept).
 
     Parameters
     ----------
     B
         ``(n, J, T)`` per-texel responses (:meth:`LocalReferences.rows`), changed in place.
     valid
-        ``(n, T)`` the texels' valid frames.
+        ``(n, T)`` the texels' frames the fit reads.
     support
         The fraction (0: nothing is left out).
 

@@ -41,7 +41,14 @@ from pocketrefl._shared.gpu import resolve_device
 
 from . import _kernels
 
-__all__ = ["CLIPPED_MODES", "SolveResult", "check_clipped", "solve_pixels", "solve_pixels_local"]
+__all__ = [
+    "CLIPPED_MODES",
+    "SolveResult",
+    "bounded_components",
+    "check_clipped",
+    "solve_pixels",
+    "solve_pixels_local",
+]
 
 #: Pixels per chunk (bounds the float64 copy of R and the projections in memory).
 CHUNK = 2048
@@ -153,6 +160,27 @@ def check_clipped(clipped: object) -> bool:
             hint='"drop" (the paper) or "bound" (clipped samples as lower bounds)',
         )
     return clipped == "bound"
+
+
+def bounded_components(R: ArrayLike, R_sat: ArrayLike) -> NDArray[np.bool_]:
+    """The flagged components a ``clipped="bound"`` fit still reads: ``(..., T)`` bool.
+
+    A flagged component t (``R_sat``) whose brightest channel is finite and > 0 carries a lower
+    bound (or, in its dimmer channels, a measurement); one with no finite positive value is an
+    invalid frame and says nothing. The rule of ``_kernels.clipped_values``, vectorized.
+
+    Parameters
+    ----------
+    R : array_like, shape (..., T, 3)
+        The pixels' sequences, holding the recorded values at flagged components.
+    R_sat : array_like of bool, shape (..., T)
+        The flagged components.
+    """
+    Rr = np.asarray(R)
+    top = np.fmax.reduce(Rr, axis=-1)  # NaN only where every channel is
+    with np.errstate(invalid="ignore"):
+        carried = np.isfinite(top) & (top > 0)
+    return np.asarray(R_sat, bool) & carried
 
 
 def _check_neighbourhoods(neighbourhoods: ArrayLike, J: int) -> NDArray[np.int64]:
@@ -313,7 +341,7 @@ def solve_pixels(
     bounds their noise would bias the fit up). For each neighbourhood F the objective is
     ``||r_V - X_V u||^2 + sum rho(y_tc - m_tc(u))`` over those components, t outside S_F, m
     the model of Eq. 16, ``rho(d) = d^2`` for a measurement and below a bound (d > 0), and
-    ``1e-3 d^2`` above a bound (``_kernels.BOUND_OVERSHOOT``: a weak prior against
+    ``3e-4 d^2`` above a bound (``_kernels.BOUND_OVERSHOOT``: a weak prior against
     overshooting; without it a lobe seen only in clipped frames could grow without limit at no
     cost). It is convex and is minimised over u >= 0 by an active-set iteration (every bound
     joins the fit as an observation at the bound, weighted by the side its model is on, until
