@@ -427,9 +427,7 @@ def test_batch_results_do_not_depend_on_shares_or_groups(P):
     rng = np.random.default_rng(P)
     n = m = 60
     t = np.arange(m)
-    q = gaussian(t[None, :], m / 2 + rng.integers(-6, 7, P)[:, None], 4) + 0.05 * rng.random(
-        (P, m)
-    )
+    q = gaussian(t[None, :], m / 2 + rng.integers(-6, 7, P)[:, None], 4) + 0.05 * rng.random((P, m))
     p_ = gaussian(np.arange(n), n / 2, 4)
     x = rng.random((P, m, 3)).astype(np.float32)
     f = rng.random((P, m)) < 0.1

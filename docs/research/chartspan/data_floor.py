@@ -10,7 +10,7 @@ import sys, pickle, numpy as np
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "lightfit"))
-from _samples import solve_texels
+from _samples import solve_texels, texels_of
 import pocketrefl.reconstruct.solve as S
 from pocketrefl.reconstruct import locality as L
 from pocketrefl.reconstruct.nnls import nnls_gram
@@ -28,13 +28,10 @@ refs, R, Rsat, nb, res, picks, brdfs = (
 J = len(refs.chart.specular)
 names = sys.argv[2].split(",")
 for name in names:
-    tx = np.array(sorted({p for n, p, _ in picks if n == name}))
+    tx, pos, mine = texels_of(picks, name)
     x, sr = solve_texels(refs, tx, R, Rsat, res, nb, J, S.solve_pixels_local)
-    pos = {int(p): i for i, p in enumerate(tx)}
     rows = []
-    for n, p, met in picks:
-        if n != name:
-            continue
+    for p, met in mine:
         i = pos[p]
         rr, cc = divmod(int(p), res)
         ai, Bi = refs.rows(rr, rr + 1, cc, cc + 1)

@@ -3,13 +3,17 @@ observed pairs, all references) pushed through the texel's references: errors, t
 objective at several overshoot weights, the unclipped residual, the predicted peak against the
 clip level; and a per-channel bounded solve with all references at those weights.
 
-usage: [LEAVE=0] white_metals.py DUMP.pkl NAME[,NAME...]   (LEAVE=0: the references peaking in
+usage: [LEAVE=0] [OW=W] white_metals.py DUMP.pkl NAME[,NAME...]   (LEAVE=0: the references peaking in
 clipped frames kept, as the pipeline now does with --clipped bound; default 1, as before)
 """
-import sys, pickle, numpy as np
+import os, sys, pickle, numpy as np
+import pocketrefl.reconstruct._kernels as K
+
+if "OW" in os.environ:  # the overshoot weight of the fit (compiled in: a fresh NUMBA_CACHE_DIR)
+    K.BOUND_OVERSHOOT = float(os.environ["OW"])
 from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "lightfit"))
-from _samples import solve_texels
+from _samples import solve_texels, texels_of
 import pocketrefl.reconstruct.solve as S
 from pocketrefl.reconstruct import locality as L
 from pocketrefl.reconstruct.nnls import nnls_gram
@@ -19,7 +23,6 @@ D = pickle.load(open(sys.argv[1], "rb"))
 refs, R, Rsat, nb, res, picks, brdfs = (D[k] for k in ["refs","R","Rsat","nb","res","picks","brdfs"])
 J = len(refs.chart.specular)
 names = sys.argv[2].split(",")
-import os
 LEAVE = os.environ.get("LEAVE","1")=="1"
 ows = [1e-3, 1e-4, 1e-5, 0.0]
 
@@ -49,12 +52,9 @@ def bsolve(X, y, sat, ow, cap=None):
     return np.array(xs)
 
 for name in names:
-    tx = np.array(sorted({p for n, p, _ in picks if n == name}))
+    tx, pos, mine = texels_of(picks, name)
     x, sr = solve_texels(refs, tx, R, Rsat, res, nb, J, S.solve_pixels_local)
-    pos = {int(p): i for i, p in enumerate(tx)}
-    rows = []
-    for n, p, met in picks:
-        if n != name: continue
+    for p, met in mine:
         i = pos[p]
         rr, cc = divmod(int(p), res)
         ai, Bi = refs.rows(rr, rr + 1, cc, cc + 1)

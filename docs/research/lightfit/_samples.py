@@ -74,3 +74,12 @@ def solve_texels(rf, texels, R, R_sat, res, nb, n_specular, solve):
             if mbr >= 0:
                 x[i, :, 1 + mbr] += sr.specular[i] * w
     return x, sr
+
+
+def texels_of(picks, name):
+    """The validation texels of material ``name`` in ``picks`` ((name, texel, metric) rows):
+    ``(tx, pos, rows)``, ``tx`` the sorted texel indices, ``pos`` texel -> its row in ``tx``,
+    ``rows`` its ``(texel, metric)`` pairs in pick order."""
+    rows = [(p, met) for n, p, met in picks if n == name]
+    tx = np.array(sorted({p for p, _ in rows}))
+    return tx, {int(p): i for i, p in enumerate(tx)}, rows

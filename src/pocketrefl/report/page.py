@@ -279,9 +279,7 @@ def _ground_truth(sv: SVBRDF, meta: dict[str, Any], capture) -> str:
         f"{e.mean():.1f} %, worst {e.max():.1f} % (the paper: 8 % and 16 %).</p>"
         + _plot(fig)
         + "<table><tr><th>material</th><th>texels</th><th>mean %</th><th>p95 %</th>"
-        "<th>mean %, θ ≤ 80°</th></tr>"
-        + rows
-        + "</table>"
+        "<th>mean %, θ ≤ 80°</th></tr>" + rows + "</table>"
     )
 
 

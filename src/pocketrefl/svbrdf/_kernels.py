@@ -106,9 +106,7 @@ def eval_svbrdf(
                 if wj <= 0.0:
                     continue
                 t = lobe_index[y, x, j]
-                eval_packed(
-                    packed[t], li[0], li[1], li[2], lo[0], lo[1], lo[2], PART_SPECULAR, tmp
-                )
+                eval_packed(packed[t], li[0], li[1], li[2], lo[0], lo[1], lo[2], PART_SPECULAR, tmp)
                 lobe += wj * (tmp[0] + tmp[1] + tmp[2]) / lobe_norm[t]
             for c in range(3):
                 res[q, c] += w * (diffuse[y, x, c] / math.pi + specular[y, x, c] * lobe)
