@@ -4,13 +4,20 @@ clipped-frame handling: the references whose highlight falls in clipped frames l
 worst observed error and the 12 worst; writes each material's error (OUT.json) and the texels'
 coefficients (OUT.json.npz).
 
-usage: NUMBA_CACHE_DIR=FRESH OW=1e-4 LEAVE=0 python variants.py DUMP.pkl OUT.json
+usage: NUMBA_CACHE_DIR=FRESH OW=1e-4 LEAVE=0 [REL=1 POW=2] python variants.py DUMP.pkl OUT.json
 (the weight is compiled into the kernels: a fresh numba cache folder per weight)
 """
 import os, sys, json, pickle, numpy as np
-import pocketrefl.reconstruct._kernels as K
-OW = float(os.environ.get("OW", "1e-3"))
-K.BOUND_OVERSHOOT = OW
+if os.environ.get("REL") == "1":  # the relative-overshoot prior (relative_prior.py)
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import relative_prior
+
+    K = relative_prior.install(float(os.environ.get("POW", "2")))
+    OW = K.BOUND_OVERSHOOT
+else:
+    import pocketrefl.reconstruct._kernels as K
+    OW = float(os.environ.get("OW", "1e-3"))
+    K.BOUND_OVERSHOOT = OW
 LEAVE = os.environ.get("LEAVE", "1") == "1"
 import pocketrefl.reconstruct.solve as S
 from pocketrefl.reconstruct import locality as L
