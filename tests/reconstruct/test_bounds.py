@@ -16,7 +16,7 @@ import pytest
 from pocketrefl import InputError
 from pocketrefl.reconstruct import _kernels
 from pocketrefl.reconstruct.neighbourhoods import candidate_neighbourhoods
-from pocketrefl.reconstruct.solve import solve_pixels, solve_pixels_local
+from pocketrefl.reconstruct.solve import bounded_components, solve_pixels, solve_pixels_local
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "naive"))
 sys.path.insert(0, os.path.dirname(__file__))
@@ -264,12 +264,10 @@ def test_clipped_all_counts_the_frames_clipped_in_every_channel(chart):
     assert not none.n_clipped_all.any()
 
 
-def test_bounded_components_follow_the_kernels_rule():
-    """``bounded_components`` (numpy) flags exactly the components the kernel reads a bound or a
-    measurement from (``_kernels.clipped_values``' kind > 0 in some channel): flagged, with a
-    finite brightest channel > 0; zero, negative, NaN and inf samples say nothing."""
-    from pocketrefl.reconstruct.solve import bounded_components
-
+def test_bounded_components_follow_the_documented_rule():
+    """``bounded_components`` flags exactly the flagged components with a finite brightest
+    channel > 0 (brute force below, per component); zero, negative, NaN and inf samples say
+    nothing, and leading shapes are kept."""
     rng = np.random.default_rng(11)
     P, Tn = 7, 300
     R = rng.uniform(-0.2, 1.0, (P, Tn, 3))
@@ -279,9 +277,15 @@ def test_bounded_components_follow_the_kernels_rule():
     R[(pick >= 0.08) & (pick < 0.09)] = np.inf
     R[:, :10] = np.nan  # every channel NaN
     sat = rng.random((P, Tn)) < 0.5
-    out = np.empty(R.shape)
-    kind = np.empty(R.shape, np.uint8)
-    _kernels.clipped_values(R, sat.astype(np.uint8), out, kind)
+    want = np.zeros((P, Tn), bool)
+    for p in range(P):
+        for t in range(Tn):
+            finite = [v for v in R[p, t] if not np.isnan(v)]
+            top = max(finite) if finite else np.nan
+            want[p, t] = sat[p, t] and np.isfinite(top) and top > 0
     got = bounded_components(R.astype(np.float32), sat)
-    np.testing.assert_array_equal(got, (kind > 0).any(axis=2))
+    np.testing.assert_array_equal(got, want)
     assert got.any() and (sat & ~got).any()
+    np.testing.assert_array_equal(
+        bounded_components(R.reshape(P, 1, Tn, 3), sat.reshape(P, 1, Tn)), want[:, None]
+    )

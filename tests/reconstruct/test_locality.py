@@ -24,7 +24,7 @@ from pocketrefl.reconstruct.locality import (
     measured_tile_responses,
     reference_gains,
 )
-from pocketrefl.reconstruct.solve import solve_pixels, solve_pixels_local
+from pocketrefl.reconstruct.solve import bounded_components, solve_pixels, solve_pixels_local
 
 FIELDS = ("u0", "weights", "diffuse", "specular", "residual_rms", "n_dropped", "neighbourhood")
 
@@ -285,8 +285,6 @@ def test_a_bounded_fit_keeps_references_peaking_in_clipped_frames():
     """With ``clipped="bound"`` the pipeline passes the clipped frames that carry a bound as
     read (``bounded_components``): a sharp reference peaking inside a texel's clipped run is
     kept; where the clipped run holds no value (an invalid, all-NaN run) it is still left out."""
-    from pocketrefl.reconstruct.solve import bounded_components
-
     T = 60
     t = np.arange(T)
     sharp = np.exp(-0.5 * ((t - 30) / 1.0) ** 2)

@@ -196,8 +196,8 @@ def leave_out_unobserved(
     (:func:`~pocketrefl.reconstruct.solve.bounded_components`): the bounds hold such a lobe at
     least at the clip level and the overshoot prior keeps it from growing without limit, and
     leaving it out took from the white metals exactly the sharp lobes their highlights need
-    (main validation case: silver-polished 256.7 -> 227.5 %, copper-polished 47.4 -> 16.4 %
-    observed when they are kept).
+    (main validation case, overshoot weight 1e-3: silver-polished 256.7 -> 227.5 %,
+    copper-polished 47.4 -> 16.4 % observed when they are kept).
 
     Parameters
     ----------

@@ -167,7 +167,8 @@ def bounded_components(R: ArrayLike, R_sat: ArrayLike) -> NDArray[np.bool_]:
 
     A flagged component t (``R_sat``) whose brightest channel is finite and > 0 carries a lower
     bound (or, in its dimmer channels, a measurement); one with no finite positive value is an
-    invalid frame and says nothing. The rule of ``_kernels.clipped_values``, vectorized.
+    invalid frame and says nothing. The fit's own rule: ``_kernels.clipped_values``, the
+    kernel the bounded solve reads its bounds with.
 
     Parameters
     ----------
@@ -177,10 +178,15 @@ def bounded_components(R: ArrayLike, R_sat: ArrayLike) -> NDArray[np.bool_]:
         The flagged components.
     """
     Rr = np.asarray(R)
-    top = np.fmax.reduce(Rr, axis=-1)  # NaN only where every channel is
-    with np.errstate(invalid="ignore"):
-        carried = np.isfinite(top) & (top > 0)
-    return np.asarray(R_sat, bool) & carried
+    if not np.issubdtype(Rr.dtype, np.floating):
+        Rr = Rr.astype(np.float64)
+    shape = Rr.shape[:-1]
+    Rin = np.ascontiguousarray(Rr.reshape(-1, shape[-1], 3))
+    sat = np.ascontiguousarray(np.broadcast_to(R_sat, shape).reshape(Rin.shape[:2]), np.uint8)
+    values = np.empty(Rin.shape)
+    kind = np.empty(Rin.shape, np.uint8)
+    _kernels.clipped_values(Rin, sat, values, kind)
+    return (kind != 0).any(axis=2).reshape(shape)
 
 
 def _check_neighbourhoods(neighbourhoods: ArrayLike, J: int) -> NDArray[np.int64]:
