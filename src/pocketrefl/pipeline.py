@@ -240,7 +240,9 @@ def locality_setup(samples, chart: Chart, progress: bool):
     from .geometry import estimate_camera, estimate_light_path
     from .reconstruct.locality import (
         GAIN_RANGE,
+        MAX_GAIN_ERROR,
         LocalReferences,
+        gain_errors,
         measured_tile_responses,
         reference_gains,
         specular_fractions,
@@ -267,10 +269,25 @@ def locality_setup(samples, chart: Chart, progress: bool):
     B, B_sat = measured_tile_responses(samples, chart, light.exposure_ratio)
     gains = reference_gains(light.tile_specular, B, B_sat)
     names = [t.name for t in chart.specular]
-    info["gains"] = {n: round(float(g), 5) for n, g in zip(names, gains, strict=True)}
     # a weak tile's b_j is a small difference of its reading and its diffuse part: its gain is
     # only clamped (a video's colour conversion put green-fabric's at 0.67)
     weak = specular_fractions(chart, light.tile_specular) < WEAK_SPECULAR
+    # a tile whose highlight the sweep never reaches has no measured gain: its known BRDF is
+    # scaled like the lit tiles' (the 20 cm validation target fell back for chrome's alone)
+    unmeasured = ~(gain_errors(light.tile_specular, B, B_sat, gains) <= MAX_GAIN_ERROR)
+    if unmeasured.all():
+        return fallback("the capture measures no tile's highlight")
+    if unmeasured.any():
+        lit = ~unmeasured & ~weak
+        gains = np.where(unmeasured, np.median(gains[lit if lit.any() else ~unmeasured]), gains)
+        info["gains_unmeasured"] = [n for n, u in zip(names, unmeasured, strict=True) if u]
+        console.print(
+            f"[bold]warning[/]: the light never reaches the highlight of "
+            f"{', '.join(info['gains_unmeasured'])} (their gains' errors exceed "
+            f"{MAX_GAIN_ERROR:.0%}): their known BRDFs are scaled by the lit tiles' median gain, "
+            f"{gains[unmeasured][0]:.3f}. Sweep the light over the whole chart to measure them."
+        )
+    info["gains"] = {n: round(float(g), 5) for n, g in zip(names, gains, strict=True)}
     off = ~np.isfinite(gains) | (gains < GAIN_RANGE[0]) | (gains > GAIN_RANGE[1])
     clamp = off & weak & np.isfinite(gains)
     if clamp.any():

@@ -112,6 +112,40 @@ def test_unreliable_estimate_falls_back_to_the_papers_path(capture, runs, monkey
         np.testing.assert_array_equal(getattr(r.svbrdf, name), getattr(chart.svbrdf, name))
 
 
+def test_a_tile_the_light_never_reaches_keeps_the_local_path(capture, runs, monkeypatch, capsys):
+    """A tile whose highlight the sweep never reaches (its model 0 in every frame, as chrome's
+    on the 20 cm validation target) has no measured gain: the run stays local, with that tile
+    scaled by the lit tiles' median gain, and says so, instead of falling back."""
+    import dataclasses
+
+    import pocketrefl.geometry as geometry
+
+    real = geometry.estimate_light_path
+    seen = {}
+
+    def unlit(samples, chart, *args, **kwargs):
+        est = real(samples, chart, *args, **kwargs)
+        j = [t.name for t in chart.specular].index("chrome")
+        spec = est.tile_specular.copy()
+        spec[j] = 0.0
+        seen["j"] = j
+        return dataclasses.replace(est, tile_specular=spec)
+
+    monkeypatch.setattr(geometry, "estimate_light_path", unlit)
+    r = reconstruct(capture, None, resolution=RES, references="local", progress=False)
+    assert r.diagnostics["references"] == "local"
+    loc = r.diagnostics["locality"]
+    assert "fallback" not in loc
+    assert loc["gains_unmeasured"] == ["chrome"]
+    _, local = runs
+    lit = {n: g for n, g in local.diagnostics["locality"]["gains"].items() if n != "chrome"}
+    assert set(loc["gains"]) == set(lit) | {"chrome"}
+    for n, g in lit.items():  # the lit tiles' gains are untouched
+        assert loc["gains"][n] == g, n
+    assert min(lit.values()) <= loc["gains"]["chrome"] <= max(lit.values())
+    assert "never reaches the highlight of chrome" in capsys.readouterr().err.replace("\n", " ")
+
+
 @pytest.mark.parametrize(
     "option, value, message",
     [

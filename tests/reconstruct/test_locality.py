@@ -20,6 +20,7 @@ from pocketrefl.geometry import render_points
 from pocketrefl.pipeline import normalized_responses
 from pocketrefl.reconstruct.locality import (
     LocalReferences,
+    gain_errors,
     leave_out_unobserved,
     measured_tile_responses,
     reference_gains,
@@ -129,6 +130,26 @@ def test_reference_gains_closed_form():
     np.testing.assert_allclose(reference_gains(model, meas, sat), g, rtol=1e-12)
     model[3] = 0.0
     assert np.isnan(reference_gains(model, meas, sat)[3])
+
+
+def test_gain_errors_are_the_slopes_standard_errors():
+    """For y = g m + ε, ε ~ N(0, σ²), the least-squares slope's standard error is σ / ‖m‖
+    (ordinary least squares through the origin); relative to g, σ / (g ‖m‖)."""
+    rng = np.random.default_rng(5)
+    T = 20_000
+    model = np.vstack([rng.random(T), 0.002 * rng.random(T), np.zeros(T), rng.random(T)])
+    g, sigma = np.array([1.1, 0.9, 1.0, 1.0]), 0.02
+    meas = g[:, None] * model + sigma * rng.standard_normal(model.shape)
+    sat = np.zeros(model.shape, bool)
+    sat[0, :100] = True
+    meas[0, :100] = 1e6  # saturated frames are not read
+    gains = reference_gains(model, meas, sat)
+    gains[3] = np.nan
+    err = gain_errors(model, meas, sat, gains)
+    norm = np.sqrt(np.sum(np.where(sat, 0.0, model)[:2] ** 2, axis=1))
+    np.testing.assert_allclose(err[:2], sigma / (np.abs(gains[:2]) * norm), rtol=0.03)
+    assert err[0] < 1e-3 < 0.05 < err[1]  # a lit tile, a tile that never rises above the noise
+    assert np.isinf(err[2]) and np.isinf(err[3])  # no model at all, no gain
 
 
 @dataclass

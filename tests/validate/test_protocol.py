@@ -46,6 +46,7 @@ def test_summarize_average_worst_and_groups():
             "observed": 0.02,
             "span_floor": 0.01,
             "on_chart": True,
+            "measured": True,
             "specular_bias": -0.2,
         },
         "b": {
@@ -64,6 +65,8 @@ def test_summarize_average_worst_and_groups():
     assert s["off_chart"]["whole"]["worst"] == pytest.approx(0.3)
     assert s["off_chart"]["observed"]["n"] == 0
     assert s["specular_bias"] == pytest.approx(-0.2)
+    assert s["measured"]["whole"] == {"average": 0.1, "worst": 0.1, "n": 1}
+    assert s["authored"]["whole"]["n"] == 0  # b's origin is not given: in neither group
 
 
 def test_span_floor_is_zero_on_the_chart_and_positive_off_it():

@@ -36,10 +36,12 @@ from . import _kernels
 __all__ = [
     "LocalReferences",
     "reference_gains",
+    "gain_errors",
     "leave_out_unobserved",
     "specular_fractions",
     "COLUMNS",
     "GAIN_RANGE",
+    "MAX_GAIN_ERROR",
     "SUPPORT",
 ]
 
@@ -50,6 +52,14 @@ COLUMNS = 9
 #: light path that is off): the caller falls back to the paper's references. The light fit's
 #: own gate on its gains (:data:`pocketrefl.geometry.light.GAIN_RANGE`).
 GAIN_RANGE = _light.GAIN_RANGE
+
+#: A gain g_j whose relative standard error (:func:`gain_errors`) exceeds this is not measured
+#: by the capture: tile j's highlight never rises above the noise in its unclipped frames (the
+#: tube never reaches its mirror directions). Measured on the 20 cm validation target (640 x 360
+#: x 900, the default chart), where the far end of the chart is never lit: the lit tiles' errors
+#: are 0.00-0.6 %, silicon-nitrade's 13 %, chrome-steel's 35 % (gains 1.345 and 1.201 fitted to
+#: noise) and chrome's infinite (its model is 0 in every frame).
+MAX_GAIN_ERROR = 0.05
 
 #: A reference whose rendered peak at a texel is below this fraction of its peak on its own
 #: chart tile (the fitted model there, times its gain) is left out at that texel: its b_j(x) is
@@ -90,6 +100,36 @@ def reference_gains(
     num = np.sum(m * np.where(ok, measured, 0.0), axis=1)
     den = np.sum(m * m, axis=1)
     return np.divide(num, den, out=np.full(len(den), np.nan), where=den > 0)
+
+
+def gain_errors(
+    model: NDArray[np.float64],
+    measured: NDArray[np.float64],
+    saturated: NDArray[np.bool_],
+    gains: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """Relative standard errors of the gains of :func:`reference_gains`: ``σ_j / (|g_j| ‖m_j‖)``.
+
+    ``σ_j`` is the robust spread (1.4826 × the median absolute deviation) of the residual
+    ``measured_j − g_j model_j`` over the unsaturated frames and ``‖m_j‖`` the norm of the model
+    there: the least-squares slope's standard error for noise of spread ``σ_j``, over the gain.
+
+    Returns
+    -------
+    ``(J,)`` float64; ``inf`` where the gain is not finite or 0, or the model is 0 at every
+    usable frame.
+    """
+    ok = ~saturated & np.isfinite(measured)
+    out = np.full(len(gains), np.inf)
+    for j, g in enumerate(gains):
+        m = model[j][ok[j]]
+        norm = float(np.sqrt(np.sum(m * m)))
+        if not (np.isfinite(g) and g != 0 and norm > 0):
+            continue
+        r = measured[j][ok[j]] - g * m
+        sigma = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+        out[j] = sigma / (abs(g) * norm)
+    return out
 
 
 @dataclass(frozen=True)

@@ -295,8 +295,10 @@ def evaluate(
     hemisphere and over the observed pairs (:func:`~.errors.span_errors`,
     :meth:`~.errors.ObservedErrors.floors`).
     """
+    from ..brdf import load_database
     from .errors import material_errors
 
+    measured = {m.name: m.measured for m in load_database()}
     whole = material_errors(sv, gt)
     e80 = {e.name: e.mean for e in material_errors(sv, gt, max_angle_deg=80)}
     obs = observed.errors(sv)
@@ -316,6 +318,7 @@ def evaluate(
             "span_floor": span.get(e.name),
             "span_floor_observed": span_observed.get(e.name),
             "on_chart": e.name in chart_names,
+            "measured": measured.get(e.name),
             "texels": e.texels,
             "diffuse_true": e.diffuse_true.tolist(),
             "diffuse_est": e.diffuse_est.tolist(),
@@ -330,7 +333,8 @@ def evaluate(
 
 
 def summarize(per: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """Average and worst of each error over the materials, overall and on/off the chart."""
+    """Average and worst of each error over the materials, overall, on/off the chart and over
+    the database's measured / authored materials (``per[name]["measured"]``, where given)."""
 
     def stats(names: list[str], key: str) -> dict[str, float | int | None]:
         v = np.array([per[n][key] for n in names if per[n].get(key) is not None], float)
@@ -346,6 +350,11 @@ def summarize(per: dict[str, dict[str, Any]]) -> dict[str, Any]:
         ("off_chart", [n for n in names if not per[n]["on_chart"]]),
     ):
         out[group] = {key: stats(sel, key) for key in ("whole", "observed")}
+    # the database's measurements (the MERL materials: the paper's own set of 100) and the
+    # materials authored from optical constants (the polished metals), where known
+    for group, flag in (("measured", True), ("authored", False)):
+        sel = [n for n in names if per[n].get("measured") is flag]
+        out[group] = {key: stats(sel, key) for key in ("whole", "theta80", "observed")}
     bias = [per[n]["specular_bias"] for n in names if per[n]["specular_bias"] is not None]
     out["specular_bias"] = float(np.mean(bias)) if bias else None
     out["average"] = out["whole"]["average"]
