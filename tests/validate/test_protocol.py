@@ -125,6 +125,7 @@ def test_quick_validation_writes_its_json_and_pictures(tmp_path, monkeypatch):
     assert sm["observed"]["average"] >= sm["span_floor_observed"]["average"]
     assert (out / "fig8.png").stat().st_size > 10_000
     assert (out / "worst.png").stat().st_size > 10_000
+    assert not (out / "sweeps.png").exists()  # no sweep in the quick mode
     assert res["headline"] == {"case": "quick", "variant": "paper"}
     # the environment the figures were measured in
     env = res["environment"]
@@ -239,3 +240,42 @@ def test_holdout_chart_excludes_the_target_materials():
     assert len(chart.specular) == 23
     assert not set(chart.names) & set(case.materials)
     assert len(set(load_chart().names) & set(case.materials)) > 0  # the default chart has some
+
+
+def test_sweeps_are_grouped_by_the_setting_they_vary_and_plotted(tmp_path):
+    """The full plan's sweep cases, by setting, in increasing value with the baseline among
+    them; the hold-out (another chart, the same setup) in none; the plot from figures alone."""
+    from dataclasses import asdict
+
+    from pocketrefl.validate.pictures import sweep_settings, sweeps_plot
+
+    rng = np.random.default_rng(1)
+
+    def variant():
+        e = rng.uniform(0.005, 0.3, 2)
+        return {"summary": {"observed": {"average": float(e.min()), "worst": float(e.max())}}}
+
+    cases = plan(parts=["locality", "robustness", "holdout"])
+    result = {
+        "cases": {
+            c.name: {
+                "part": c.part,
+                "chart": c.chart,
+                "setup": asdict(c.setup),
+                "variants": {v: variant() for v in c.variants},
+            }
+            for c in cases
+        }
+    }
+    groups = sweep_settings(result)
+    assert groups["target_mm"] == ["sweep-target_mm50.0", "sweep", "sweep-target_mm200.0"]
+    assert groups["frames"] == ["sweep-frames225", "sweep-frames450", "sweep"]
+    assert set(groups) == {
+        "target_mm", "distance", "full_well", "exposure_jitter", "speed_variation", "frames"
+    }  # fmt: skip
+    assert not any("holdout" in names for names in groups.values())
+    assert sweeps_plot(result, tmp_path / "sweeps.png").stat().st_size > 10_000
+    del result["cases"]["sweep"]  # no baseline: no plot
+    assert sweep_settings(result) == {}
+    assert sweeps_plot(result, tmp_path / "none.png") is None
+    assert not (tmp_path / "none.png").exists()

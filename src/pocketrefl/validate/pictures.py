@@ -1,5 +1,5 @@
-"""Pictures of a validation run: the Fig. 8-style error plot and a contact sheet of the worst
-materials rendered true vs reconstructed."""
+"""Pictures of a validation run: the Fig. 8-style error plot, the sweeps' errors against each
+swept setting, and a contact sheet of the worst materials rendered true vs reconstructed."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 
 from .._shared.io import atomic_path
 
-__all__ = ["fig8", "contact_sheet", "sphere_render"]
+__all__ = ["fig8", "sweep_settings", "sweeps_plot", "contact_sheet", "sphere_render"]
 
 #: Direction of the contact sheet's light (towards the light, camera frame: x right, y up).
 SHEET_LIGHT = np.array([-0.45, 0.55, 0.70])
@@ -93,6 +93,88 @@ def fig8(result: dict[str, Any], path: str | os.PathLike[str]) -> Path:
             ax.set_xlabel("materials, sorted by increasing error (other cases stretched to fit)")
             ax.set_ylabel("RMS error (%)")
             ax.legend(fontsize=6, ncol=2, loc="upper left")
+    with atomic_path(Path(path)) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return Path(path)
+
+
+#: The settings the locality and robustness sweeps vary (:class:`~.protocol.Setup` fields) and
+#: their axis labels.
+SWEPT = {
+    "target_mm": "target size (mm)",
+    "distance": "camera distance (x the default)",
+    "full_well": "full well (e-, shot noise)",
+    "exposure_jitter": "exposure jitter (sd of log exposure)",
+    "speed_variation": "hand speed wander",
+    "frames": "frames",
+}
+
+
+def sweep_settings(result: dict[str, Any], baseline: str = "sweep") -> dict[str, list[str]]:
+    """The sweep cases of ``result`` by the setting they vary against the ``baseline`` case:
+    ``{field: [case names, the baseline's included, in increasing value]}``, for the
+    :data:`SWEPT` fields at least one case varies (alone). Empty without the baseline."""
+    cases = result["cases"]
+    if baseline not in cases:
+        return {}
+    base = cases[baseline]["setup"]
+    out: dict[str, list[str]] = {}
+    for name, case in cases.items():
+        if case.get("part") not in ("locality", "robustness") or name == baseline:
+            continue
+        diff = [k for k, v in case["setup"].items() if base.get(k) != v]
+        if len(diff) == 1 and diff[0] in SWEPT and case.get("chart", "default") == "default":
+            out.setdefault(diff[0], [baseline]).append(name)
+    return {k: sorted(v, key=lambda n: cases[n]["setup"][k]) for k, v in out.items()}
+
+
+def sweeps_plot(
+    result: dict[str, Any], path: str | os.PathLike[str], baseline: str = "sweep"
+) -> Path | None:
+    """The sweeps' observed mean (solid) and worst (dashed) error against each swept setting,
+    one panel per setting (:func:`sweep_settings`), one colour per variant, the ``baseline``
+    case's setting as a grey line; the paper's 8 % and 16 % as horizontal lines. ``None``
+    (nothing written) when the run has no sweep."""
+    groups = sweep_settings(result, baseline)
+    if not groups:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cases = result["cases"]
+    ncol = min(3, len(groups))
+    nrow = -(-len(groups) // ncol)
+    fig, axes = plt.subplots(
+        nrow, ncol, figsize=(4.2 * ncol, 3.4 * nrow), constrained_layout=True, squeeze=False
+    )
+    colours = plt.get_cmap("tab10")
+    for ax, (key, names) in zip(axes.flat, groups.items(), strict=False):
+        x = np.array([cases[n]["setup"][key] for n in names], float)
+        variants = list(cases[names[0]]["variants"])
+        for i, v in enumerate(variants):
+            runs = [cases[n]["variants"].get(v) for n in names]
+            obs = [r["summary"]["observed"] if r else {} for r in runs]
+            for stat, ls in (("average", "-o"), ("worst", "--^")):
+                y = np.array([np.nan if o.get(stat) is None else 100 * o[stat] for o in obs])
+                ax.plot(x, y, ls, color=colours(i), lw=1.2, ms=4, label=f"{v}: {stat}")
+        for val, ls in ((8, "--"), (16, ":")):
+            ax.axhline(val, color="k", ls=ls, lw=0.8)
+        ax.axvline(cases[baseline]["setup"][key], color="0.7", lw=0.8)
+        ax.set_xscale("log" if key == "full_well" else "linear")
+        ax.set_yscale("log")
+        ax.set_xlabel(SWEPT[key])
+        ax.set_ylabel("observed RMS error (%)")
+        ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(groups) :]:
+        ax.axis("off")
+    fig.suptitle(
+        "validation sweeps: mean (solid) and worst (dashed) error over the observed pairs\n"
+        "grey: the baseline; black: the paper's 8 % and 16 %",
+        fontsize=9,
+    )
     with atomic_path(Path(path)) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)

@@ -378,7 +378,8 @@ def run_validation(
     progress: bool = True,
     json_path: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
-    """Run the protocol; write ``validation.json``, ``fig8.png`` and ``worst.png`` to ``out``.
+    """Run the protocol; write ``validation.json``, ``fig8.png``, ``worst.png`` and, with a
+    sweep, ``sweeps.png`` to ``out``.
 
     Returns the JSON's content: ``average`` and ``worst`` (whole hemisphere, the paper's
     figure, main case), ``observed`` and ``theta80`` likewise, and ``cases`` → every case's
@@ -388,7 +389,7 @@ def run_validation(
     from ..pipeline import reconstruct
     from .errors import ObservedErrors, span_errors
     from .groundtruth import load_ground_truth
-    from .pictures import contact_sheet, fig8
+    from .pictures import contact_sheet, fig8, sweeps_plot
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -460,6 +461,7 @@ def run_validation(
         environment=environment(),
     )
     fig8(result, out / "fig8.png")
+    sweeps_plot(result, out / "sweeps.png")
     if worst_pick is not None:
         contact_sheet(*worst_pick, out / "worst.png")
     write_json_atomic(out / "validation.json", result)
