@@ -127,6 +127,12 @@ def test_quick_validation_writes_its_json_and_pictures(tmp_path, monkeypatch):
     assert (out / "worst.png").stat().st_size > 10_000
     assert not (out / "sweeps.png").exists()  # no sweep in the quick mode
     assert res["headline"] == {"case": "quick", "variant": "paper"}
+    # the paper's kind of material (the database's measurements) among the quick target's 17
+    measured = [m for m in mats.values() if m["measured"]]
+    assert 0 < len(measured) < len(mats)
+    assert res["measured"]["observed"]["n"] == len(measured)
+    assert res["measured"]["observed"]["worst"] == max(m["observed"] for m in measured)
+    assert "measured (MERL) materials" in r.output
     # the environment the figures were measured in
     env = res["environment"]
     assert env["packages"]["numpy"] == np.__version__ and env["cpu_count"] >= 1

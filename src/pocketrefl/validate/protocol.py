@@ -382,8 +382,9 @@ def run_validation(
     sweep, ``sweeps.png`` to ``out``.
 
     Returns the JSON's content: ``average`` and ``worst`` (whole hemisphere, the paper's
-    figure, main case), ``observed`` and ``theta80`` likewise, and ``cases`` → every case's
-    variants → summary and per-material errors.
+    figure, main case), ``observed``, ``theta80`` and ``measured`` (the database's measured
+    materials, the paper's set) likewise, and ``cases`` → every case's variants → summary and
+    per-material errors.
     """
     from ..chart import load_chart
     from ..pipeline import reconstruct
@@ -457,6 +458,7 @@ def run_validation(
         worst=head["worst"],
         observed=head["observed"],
         theta80=head["theta80"],
+        measured=head["measured"],
         timings=timings.as_dict(),
         environment=environment(),
     )
@@ -473,5 +475,11 @@ def run_validation(
         f"(whole hemisphere; the paper: 8 % / 16 %); over the observed directions "
         f"{100 * result['observed']['average']:.1f} % / {100 * result['observed']['worst']:.1f} %"
     )
+    m = result["measured"]["observed"]
+    if m["n"]:
+        console.print(
+            f"over the observed directions of the {m['n']} measured (MERL) materials, the kind "
+            f"the paper's 100 are: {100 * m['average']:.1f} % / {100 * m['worst']:.1f} %"
+        )
     console.print(f"figures in {out / 'validation.json'}, plot {out / 'fig8.png'}")
     return result
