@@ -18,6 +18,26 @@ __all__ = ["fig8", "sweep_settings", "sweeps_plot", "contact_sheet", "sphere_ren
 SHEET_LIGHT = np.array([-0.45, 0.55, 0.70])
 
 
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend (no display)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: str | os.PathLike[str]) -> Path:
+    """Write ``fig`` to ``path`` as a PNG, under a temporary name until complete, and close it."""
+    import matplotlib.pyplot as plt
+
+    with atomic_path(Path(path)) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return Path(path)
+
+
 def _sorted(variant: dict[str, Any], key: str) -> NDArray[np.float64]:
     v = [m[key] for m in variant["materials"].values() if m.get(key) is not None]
     return np.sort(np.asarray(v, float))
@@ -33,10 +53,7 @@ def fig8(result: dict[str, Any], path: str | os.PathLike[str]) -> Path:
     complete method, e.g. ``local+bound``) solid, in one colour per case, stretched to the
     main case's material count. The paper's 8 % / 16 % as horizontal lines in every panel.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     cases = result["cases"]
     main_name = next(iter(cases))
@@ -93,10 +110,7 @@ def fig8(result: dict[str, Any], path: str | os.PathLike[str]) -> Path:
             ax.set_xlabel("materials, sorted by increasing error (other cases stretched to fit)")
             ax.set_ylabel("RMS error (%)")
             ax.legend(fontsize=6, ncol=2, loc="upper left")
-    with atomic_path(Path(path)) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 #: The settings the locality and robustness sweeps vary (:class:`~.protocol.Setup` fields) and
@@ -139,10 +153,7 @@ def sweeps_plot(
     groups = sweep_settings(result, baseline)
     if not groups:
         return None
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     cases = result["cases"]
     ncol = min(3, len(groups))
@@ -175,10 +186,7 @@ def sweeps_plot(
         "grey: the baseline; black: the paper's 8 % and 16 %",
         fontsize=9,
     )
-    with atomic_path(Path(path)) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def sphere_render(brdf_eval, size: int = 96, light: NDArray[np.float64] = SHEET_LIGHT):
@@ -210,10 +218,7 @@ def sphere_render(brdf_eval, size: int = 96, light: NDArray[np.float64] = SHEET_
 
 def contact_sheet(sv, gt, materials: dict[str, dict[str, Any]], path, *, n: int = 8) -> Path:
     """The ``n`` worst materials (whole-hemisphere error): true | reconstructed spheres."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     from ..svbrdf.images import srgb_encode_8bit
     from ..svbrdf.svbrdf import lobe_norms
@@ -241,7 +246,4 @@ def contact_sheet(sv, gt, materials: dict[str, dict[str, Any]], path, *, n: int 
             err = 100 * materials[name]["whole"]
             ax.set_title(f"{name}\n{tag}" + (f" ({err:.0f} %)" if j else ""), fontsize=7)
     fig.suptitle("worst materials: true vs reconstructed (one exposure per pair)", fontsize=9)
-    with atomic_path(Path(path)) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
