@@ -96,13 +96,24 @@ def demo(
     default=None,
     help="chart.json to simulate (default: the shipped chart).",
 )
+@click.option(
+    "--exposure-ev",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Exposure compensation of the camera's auto-exposure, stops (the capture guide's -1 "
+    "keeps white metals' highlights measured).",
+)
 @click.option("--video", is_flag=True, help="Also encode capture.mp4 (H.264) with PyAV.")
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @_friendly
-def simulate(out, width, height, frames, seed, target, materials, chart, video, no_progress):
+def simulate(
+    out, width, height, frames, seed, target, materials, chart, exposure_ev, video, no_progress
+):
     """Simulate a capture: LDR frames of the target and chart under a hand-carried tube light."""
     from .chart import load_chart
     from .simulate import simulate_capture
+    from .simulate.sensor import Sensor
 
     mats = None
     if materials:
@@ -118,6 +129,7 @@ def simulate(out, width, height, frames, seed, target, materials, chart, video, 
         target=target,
         materials=mats,
         chart=load_chart(chart) if chart else None,
+        sensor=Sensor(exposure_compensation=exposure_ev),
         video=video,
         progress=not no_progress,
     )

@@ -364,7 +364,8 @@ def _clipping_report(clipped_all: NDArray[np.float32], valid: NDArray[np.bool_])
             f"every channel clips in at least {100 * WHITE_CLIP_WARN:g} % of the frames (up "
             f"to {100 * rep['max_fraction']:.0f} %): their highlight's peak is not measured, "
             "so their specular scale is uncertain (only bounded below with --clipped bound). "
-            "Capture again with a lower exposure or a dimmer light; the map is clipped_all.exr."
+            "Capture again with the camera's exposure compensation at -1 EV, or a dimmer "
+            "light; the map is clipped_all.exr."
         )
     return rep
 

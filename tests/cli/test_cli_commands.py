@@ -72,6 +72,8 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> Path:
         "90",
         "--frames",
         "40",
+        "--exposure-ev",
+        "-1",
         "--no-progress",
     )
     assert r.exit_code == 0, r.output
@@ -89,6 +91,8 @@ def test_simulate_writes_a_loadable_capture(simulated: Path):
     assert len(src) == 41  # the light-off frame and 40 lit frames
     assert src.shape == (90, 160, 3)
     assert cap.light_off_frame == 0
+    sensor = json.loads((simulated / "ground_truth" / "sensor.json").read_text())
+    assert sensor["settings"]["exposure_compensation"] == -1.0
 
 
 def test_reconstruct_exit_0(simulated: Path, tmp_path: Path):

@@ -55,6 +55,24 @@ def test_auto_exposure_lags():
     assert np.all(np.diff(e[1:]) < 0) and e[-1] == pytest.approx(e0 / 4, rel=0.01)
 
 
+@pytest.mark.parametrize("metering", ["center", "percentile", "center-protect"])
+@pytest.mark.parametrize("ev", [-2.0, -1.0, 0.5])
+def test_exposure_compensation_scales_the_metered_exposure_by_two_to_the_ev(metering, ev):
+    """Exposure compensation (a phone's EV slider) multiplies whatever the metering rule asks
+    for by exactly 2**ev, in every metering mode, and the lag then follows the new target."""
+    rng = np.random.default_rng(3)
+    scene = rng.uniform(0.0, 2.0, (32 * 32, 3)).astype(np.float32)
+    scene[:10] = 40.0  # a highlight the percentile rule protects
+    base, comp = (
+        SensorRun(Sensor(metering=metering, exposure_compensation=c), 32, 32, 5, seed=0)
+        for c in (0.0, ev)
+    )
+    for i in range(5):
+        base.update(scene * (1 + i), i)
+        comp.update(scene * (1 + i), i)
+    np.testing.assert_allclose(comp.exposure / base.exposure, 2.0**ev, rtol=1e-12)
+
+
 def test_awb_wander_bounded_and_seeded():
     s = Sensor(awb_wander=0.05, awb_strength=0.0)
     a = SensorRun(s, 8, 8, 500, seed=2)
@@ -75,4 +93,6 @@ def test_sensor_arguments():
         Sensor(metering="spot")
     with pytest.raises(InputError, match="full_well"):
         Sensor(full_well=0)
+    with pytest.raises(InputError, match="exposure_compensation"):
+        Sensor(exposure_compensation=float("nan"))
     assert Sensor(response="gamma", gamma=2.2).camera_response() == {"type": "gamma", "gamma": 2.2}

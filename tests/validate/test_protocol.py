@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -28,6 +29,20 @@ def test_full_plan_covers_every_part_once():
     assert frames == {900, 450, 225}
     sizes = {c.setup.target_mm for c in cases if c.part in ("locality", "holdout")}
     assert {50.0, 100.0, 200.0} <= sizes | {100.0}
+
+
+def test_exposure_part_is_the_main_case_at_the_guides_exposure():
+    from pocketrefl.validate.protocol import GUIDE_EV, _stamp
+
+    main, guide = plan(False, ["main", "exposure"])
+    assert guide.part == "exposure" and guide.setup.exposure_ev == GUIDE_EV < 0
+    # the same capture but for the exposure: same size, materials, chart
+    assert replace(guide.setup, exposure_ev=0.0) == main.setup
+    assert guide.materials == main.materials and guide.chart == main.chart
+    assert "local+bound" in guide.variants and "paper" in guide.variants
+    # captures stamped before the field existed stay reusable; a compensated one differs
+    assert "exposure_ev" not in _stamp(main)["setup"]
+    assert _stamp(guide)["setup"]["exposure_ev"] == GUIDE_EV
 
 
 def test_plan_parts_and_errors():
@@ -144,12 +159,21 @@ def test_quick_validation_writes_its_json_and_pictures(tmp_path, monkeypatch):
     # a plan whose case has no ``paper`` variant runs too: its first variant heads the JSON
     from pocketrefl.validate import protocol
 
+    # and an ``exposure`` case (here the same capture, linked) gets its top-level figures
     cases = plan(True)
     cases[0].variants = ["no DTW"]
+    guide = replace(cases[0], name="guide", part="exposure", label="the guide's exposure")
+    guide.variants = ["paper", "no DTW"]
+    cases.append(guide)
+    (out / "captures" / "guide").symlink_to(out / "captures" / "quick")
     monkeypatch.setattr(protocol, "plan", lambda q=False, parts=PARTS: cases)
     got = protocol.run_validation(out, quick=True, progress=False)
     assert got["headline"] == {"case": "quick", "variant": "no DTW"}
-    assert got["average"] == res["cases"]["quick"]["variants"]["no DTW"]["summary"]["average"]
+    no_dtw = res["cases"]["quick"]["variants"]["no DTW"]["summary"]
+    assert got["average"] == no_dtw["average"]
+    assert got["exposure"]["case"] == "guide" and got["exposure"]["variant"] == "no DTW"
+    assert got["exposure"]["observed"] == no_dtw["observed"]
+    assert got["exposure"]["measured"] == no_dtw["measured"]
     assert (out / "fig8.png").stat().st_size > 10_000
 
 

@@ -9,7 +9,8 @@ Per frame, scene-linear radiance ``L`` (RGB) becomes a relative sensor value
   ``2**bits - 1`` codes, clipping at the maximum code.
 
 Auto-exposure meters the scene (centre-weighted mean luminance, or a high percentile) and moves
-the log exposure towards ``key / meter`` by a fraction ``ae_lag`` per frame; auto-white-balance
+the log exposure towards ``key / meter`` by a fraction ``ae_lag`` per frame, offset by the
+exposure compensation (stops, as a phone's exposure slider sets it); auto-white-balance
 moves towards grey-world gains by ``awb_lag`` per frame and wanders slowly (seeded, ±5 %).
 """
 
@@ -81,6 +82,11 @@ class Sensor:
         Highlight protection darkens by at most this factor below the centre-weighted rule.
     ae_lag
         Fraction of the log-exposure error corrected per frame (first-order lag; 1 = instant).
+    exposure_compensation
+        Exposure compensation in stops (EV): the auto-exposure aims ``2**exposure_compensation``
+        times brighter than its metering rule (both ``key`` and ``highlight_key``), as a phone's
+        exposure slider does. The capture guide's -1 keeps white metals' highlights measured
+        (README, *Exposure*).
     exposure_jitter
         Standard deviation of an independent per-frame log-exposure error (0 = none, the
         default): an auto-exposure that hunts from frame to frame.
@@ -103,6 +109,7 @@ class Sensor:
     highlight_key: float = 1.5
     max_protect: float = 4.0
     ae_lag: float = 0.15
+    exposure_compensation: float = 0.0
     exposure_jitter: float = 0.0
     awb_lag: float = 0.05
     awb_strength: float = 0.5
@@ -120,6 +127,7 @@ class Sensor:
             ("max_protect", 1.0, 1e6),
             ("highlight_key", 1e-4, 100.0),
             ("ae_lag", 0.0, 1.0),
+            ("exposure_compensation", -8.0, 8.0),
             ("exposure_jitter", 0.0, 1.0),
             ("awb_lag", 0.0, 1.0),
             ("awb_strength", 0.0, 1.0),
@@ -223,6 +231,7 @@ class SensorRun:
                 le, m = lp, p
             elif lp < le:
                 le, m = max(lp, le - np.log(s.max_protect)), p
+        le += s.exposure_compensation * np.log(2.0)
         wb = (grey / np.maximum(rgb, 1e-12)) ** s.awb_strength
         wb = np.clip(wb / wb[1], 0.5, 2.0)
         return m, float(le), np.log(wb)

@@ -23,7 +23,7 @@ from .._shared.cli import friendly
 )
 @click.option(
     "--parts",
-    default="main,ablations,locality,robustness,holdout,designed",
+    default="main,ablations,exposure,locality,robustness,holdout,designed",
     show_default=True,
     help="Comma-separated parts of the full protocol to run.",
 )

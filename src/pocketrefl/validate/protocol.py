@@ -68,7 +68,9 @@ __all__ = [
 PAPER = {"average": 0.08, "worst": 0.16}
 #: Every 3rd lit frame's directions for the observed-direction errors (see ObservedGeometry.at).
 OBSERVED_STEP = 3
-PARTS = ("main", "ablations", "locality", "robustness", "holdout", "designed")
+PARTS = ("main", "ablations", "exposure", "locality", "robustness", "holdout", "designed")
+#: The capture guide's exposure compensation (stops): the ``exposure`` part's main-size case.
+GUIDE_EV = -1.0
 FORMAT = "pocketrefl-validation/1"
 
 
@@ -86,6 +88,7 @@ class Setup:
     exposure_jitter: float = 0.0  # sd of the per-frame log-exposure error
     speed_variation: float = 0.4  # relative wander of the hand's speed
     seed: int = 0
+    exposure_ev: float = 0.0  # the auto-exposure's compensation, stops (Sensor)
 
 
 #: Reconstruction variants (keyword arguments of :func:`pocketrefl.pipeline.reconstruct`).
@@ -149,6 +152,19 @@ def plan(quick: bool = False, parts: Sequence[str] = PARTS) -> list[Case]:
     sweep = Setup(width=640, height=360, resolution=64)
     mats = _materials(4)
     cases = [main] if ("main" in parts or "ablations" in parts) else []
+    if "exposure" in parts:  # the main case captured as the guide says: what clipping costs
+        guide = replace(Setup(), exposure_ev=GUIDE_EV)
+        label = f"main, exposure {GUIDE_EV:+g} EV"
+        cases.append(
+            Case(
+                f"main-ev{GUIDE_EV:g}",
+                "exposure",
+                guide,
+                _materials(1),
+                ["paper", "local+bound"],
+                label=label,
+            )
+        )
 
     def add(part: str, label: str, **kw: Any) -> None:
         s = replace(sweep, **kw)
@@ -214,7 +230,10 @@ def _grid(n: int) -> tuple[int, int]:
 
 
 def _stamp(case: Case) -> dict[str, Any]:
-    return {"setup": asdict(case.setup), "materials": case.materials, "chart": case.chart}
+    setup = asdict(case.setup)
+    if setup["exposure_ev"] == 0.0:  # added later: captures stamped before it stay reusable
+        del setup["exposure_ev"]
+    return {"setup": setup, "materials": case.materials, "chart": case.chart}
 
 
 def is_cached(case: Case, folder: Path) -> bool:
@@ -260,7 +279,11 @@ def simulate_case(case: Case, folder: Path, *, progress: bool = True) -> Path:
         length_mm=light.length_mm,
         speed_variation=s.speed_variation,
     )
-    sensor = Sensor(full_well=s.full_well, exposure_jitter=s.exposure_jitter)
+    sensor = Sensor(
+        full_well=s.full_well,
+        exposure_jitter=s.exposure_jitter,
+        exposure_compensation=s.exposure_ev,
+    )
     simulate_capture(
         folder,
         width=s.width,
@@ -462,6 +485,16 @@ def run_validation(
         timings=timings.as_dict(),
         environment=environment(),
     )
+    guide = next((c for c in cases if c.part == "exposure"), None)
+    if guide is not None:  # the capture guide's exposure: its most complete variant's figures
+        var = guide.variants[-1]
+        sm = result["cases"][guide.name]["variants"][var]["summary"]
+        result["exposure"] = {
+            "case": guide.name,
+            "variant": var,
+            "ev": guide.setup.exposure_ev,
+            **{key: sm[key] for key in ("whole", "theta80", "observed", "measured")},
+        }
     fig8(result, out / "fig8.png")
     sweeps_plot(result, out / "sweeps.png")
     if worst_pick is not None:
@@ -480,6 +513,12 @@ def run_validation(
         console.print(
             f"over the observed directions of the {m['n']} measured (MERL) materials, the kind "
             f"the paper's 100 are: {100 * m['average']:.1f} % / {100 * m['worst']:.1f} %"
+        )
+    if guide is not None:
+        g = result["exposure"]["observed"]
+        console.print(
+            f"{guide.label} ({result['exposure']['variant']}), over the observed directions: "
+            f"{100 * g['average']:.1f} % / {100 * g['worst']:.1f} %"
         )
     console.print(f"figures in {out / 'validation.json'}, plot {out / 'fig8.png'}")
     return result
