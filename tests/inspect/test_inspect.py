@@ -57,9 +57,10 @@ def test_inspect_without_markers_found_writes_the_preview_and_fails(video_only, 
     assert (out / "preview.png").is_file()
 
 
-def _scan(n=120, *, clip_lamb=0.0, clip_spec=0.0, target_peak=60):
+def _scan(n=120, *, clip_lamb=0.0, clip_spec=0.0, target_peak=60, clip_white=0.0):
     """A Lambertian tile and 6 glossy tiles peaking mid-pass; 4 target patches peaking at
-    ``target_peak``; frame 0 dark."""
+    ``target_peak``, the first clipped white in a ``clip_white`` share of its pixel-frames;
+    frame 0 dark."""
     t = np.arange(n, dtype=float)
     lamb = np.where(t == 0, 0.01, 0.5)
     seqs = [lamb]
@@ -70,6 +71,8 @@ def _scan(n=120, *, clip_lamb=0.0, clip_spec=0.0, target_peak=60):
     clipped[0, 1 : 1 + int(clip_lamb * n)] = 1.0
     clipped[1:, 1 : 1 + int(clip_spec * n)] = 1.0
     target = np.array([lamb * (0.05 + np.exp(-0.5 * ((t - target_peak) / 4) ** 2))] * 4)
+    white = np.zeros(target.shape, np.float32)
+    white[0, 1 : 1 + int(clip_white * n)] = 1.0
     return Scan(
         tiles=tiles,
         tiles_code=tiles,
@@ -79,6 +82,7 @@ def _scan(n=120, *, clip_lamb=0.0, clip_spec=0.0, target_peak=60):
         centres_mm=np.c_[np.arange(7.0), np.arange(7.0)],
         roles=["lambertian"] + ["specular"] * 6,
         names=[f"t{j}" for j in range(7)],
+        target_clipped_white=white,
     )
 
 
@@ -101,6 +105,7 @@ def _fit(moved):
         ({"clip_spec": 0.2}, None, "most of the chart is saturated"),
         ({"target_peak": 398}, None, "never reaches the mirror direction"),
         ({}, True, "the camera moved"),
+        ({"clip_white": 0.12}, None, "part of the target clips white"),
     ],
 )
 def test_warnings(kw, fit, needle):
@@ -110,3 +115,34 @@ def test_warnings(kw, fit, needle):
     assert [w for w in warn if needle in w], warn
     clean, _ = _warnings(_scan(n), _Cap(n), n, _fit(False))
     assert clean == []
+    # under the reconstruction's 10 % threshold: no warning (a brushed metal's 7 %)
+    assert _warnings(_scan(n, clip_white=0.07), _Cap(n), n, None)[0] == []
+
+
+@pytest.mark.slow
+def test_inspect_warns_of_a_white_metal_clipped_and_not_at_the_guides_exposure(tmp_path):
+    """End to end on simulated captures: polished silver among eight other materials clips white
+    in 15-20 % of its pixel-frames at the default exposure (the warning), in under 8 % at the
+    capture guide's -1 EV (none)."""
+    from pocketrefl.brdf import get_material
+    from pocketrefl.capture.inspect import inspect_capture
+    from pocketrefl.simulate import Sensor, simulate_capture
+
+    names = ["silver-polished", "blue-rubber", "black-fabric", "white-paint", "steel"]
+    names += ["red-metallic-paint", "colonial-maple-223", "yellow-phenolic", "blue-acrylic"]
+    found = {}
+    for ev in (0.0, -1.0):
+        cap = simulate_capture(
+            tmp_path / f"cap{ev:g}",
+            width=480,
+            height=270,
+            frames=200,
+            target="grid",
+            materials=[get_material(n) for n in names],
+            sensor=Sensor(exposure_compensation=ev),
+            progress=False,
+        )
+        rep = inspect_capture(cap, tmp_path / f"insp{ev:g}", progress=False)
+        found[ev] = [w for w in rep.warnings if "part of the target clips white" in w]
+    assert len(found[0.0]) == 1 and "-1 EV" in found[0.0][0]
+    assert found[-1.0] == []

@@ -102,6 +102,9 @@ class Scan:
         Row of the Lambertian tile in :attr:`tiles`.
     centres_mm
         ``(n_tiles, 2)`` tile centres in the chart frame.
+    target_clipped_white
+        ``(G * G, N)`` float32 fraction of each target patch's pixels with every channel at or
+        above the saturation level (a highlight clipped white); ``None`` where not scanned.
     """
 
     tiles: NDArray[np.float32]
@@ -112,6 +115,7 @@ class Scan:
     centres_mm: NDArray[np.float64]
     roles: list[str]
     names: list[str]
+    target_clipped_white: NDArray[np.float32] | None = None
 
     @property
     def n_frames(self) -> int:
@@ -172,17 +176,21 @@ def scan_capture(
         sums = np.zeros((len(groups), 3))
         csum = np.zeros((n_t, 3))
         clip = np.zeros(len(groups))
+        white = np.zeros(len(groups))
         if rows.size:
             at = starts[nonempty]
             sums[nonempty] = np.add.reduceat(lin.astype(np.float64), at, axis=0)
             cs = np.add.reduceat(codes.astype(np.float64), at, axis=0)
             csum[nonempty[:n_t]] = cs[: int(nonempty[:n_t].sum())]
-            clip[nonempty] = np.add.reduceat((codes >= sat).any(axis=1).astype(np.float64), at)
+            over = codes >= sat
+            clip[nonempty] = np.add.reduceat(over.any(axis=1).astype(np.float64), at)
+            white[nonempty] = np.add.reduceat(over.all(axis=1).astype(np.float64), at)
         with np.errstate(invalid="ignore", divide="ignore"):
             return (
                 (sums / counts[:, None]).astype(np.float32),
                 (csum / (counts[:n_t, None] * max_code)).astype(np.float32),
                 (clip / counts).astype(np.float32),
+                (white[n_t:] / counts[n_t:]).astype(np.float32),
             )
 
     n = len(src)
@@ -190,15 +198,17 @@ def scan_capture(
     tcode = np.full((n_t, n, 3), np.nan, np.float32)
     clipped = np.zeros((n_t, n), np.float32)
     target = np.full((grid * grid, n), np.nan, np.float32)
+    white = np.full((grid * grid, n), np.nan, np.float32)
     from rich.progress import Progress
 
     with Progress(disable=not progress, transient=True) as bar:
         task = bar.add_task("scanning frames", total=n)
-        for i, (m, code, c) in src.map(work):
+        for i, (m, code, c, cw) in src.map(work):
             tiles[:, i] = m[:n_t]
             tcode[:, i] = code
             clipped[:, i] = c[:n_t]
             target[:, i] = m[n_t:].mean(axis=1)
+            white[:, i] = cw
             bar.advance(task)
     centres = np.array(
         [
@@ -215,6 +225,7 @@ def scan_capture(
         centres_mm=centres,
         roles=[t.role for t in chart.tiles],
         names=[t.name for t in chart.tiles],
+        target_clipped_white=white,
     )
 
 

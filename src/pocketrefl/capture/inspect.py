@@ -13,10 +13,11 @@
 * ``capture.json``: the capture as completed (corners, light-off frame, passes found).
 
 Warnings flag captures that will reconstruct badly: too few frames; the Lambertian tile or
-most of the chart clipped; the camera moved (the markers shift between frames); the light
-never reaches the mirror direction of parts of the target or of the chart's tiles (their
-highlight peaks at the first or last frames of a pass: the sweep stopped short); a camera
-response that the tiles contradict.
+most of the chart clipped; part of the target clipped white (every channel) in many frames, so
+its highlight peaks go unmeasured (capture at -1 EV); the camera moved (the markers shift
+between frames); the light never reaches the mirror direction of parts of the target or of
+the chart's tiles (their highlight peaks at the first or last frames of a pass: the sweep
+stopped short); a camera response that the tiles contradict.
 When the markers cannot be found, the preview and a report naming the markers found are
 written all the same, then the error is raised.
 """
@@ -212,6 +213,27 @@ def _cut_off(r: NDArray[np.float64]) -> bool | None:
     return k < edge or k >= len(r) - edge
 
 
+def _clipped_white(scan: Any, lit: NDArray[np.bool_]) -> str | None:
+    """A warning when part of the target clips in every channel in many frames: the
+    reconstruction's own threshold (:data:`pocketrefl.pipeline.WHITE_CLIP_WARN`) on the share
+    of a patch's pixel-frames clipped white."""
+    from ..pipeline import WHITE_CLIP_WARN
+
+    if scan.target_clipped_white is None:
+        return None
+    share = np.nanmean(scan.target_clipped_white[:, lit], axis=1)
+    over = share >= WHITE_CLIP_WARN
+    if not over.any():
+        return None
+    return (
+        f"part of the target clips white: in {int(over.sum())} of {share.size} target patches "
+        f"every channel clips in {100 * share.max():.0f} % of the pixel-frames at worst "
+        f"(over {100 * WHITE_CLIP_WARN:g} %), so their highlight peaks are not measured and "
+        "their specular scale will be uncertain; capture again with the camera's exposure "
+        "compensation at -1 EV (docs/capture.md, Capture settings)"
+    )
+
+
 def _warnings(scan: Any, cap: Any, n: int, fit: MarkerFit | None) -> tuple[list[str], dict]:
     warn: list[str] = []
     if n < WARN_FRAMES:
@@ -235,6 +257,9 @@ def _warnings(scan: Any, cap: Any, n: int, fit: MarkerFit | None) -> tuple[list[
             f"most of the chart is saturated: {len(much)} of {len(spec)} reference tiles are "
             "clipped in more than 10 % of the frames"
         )
+    white = _clipped_white(scan, lit)
+    if white is not None:
+        warn.append(white)
     if fit is not None and fit.moved:
         warn.append(
             f"the camera moved: the markers shift by up to {np.nanmax(fit.drift_px):.1f} px "
