@@ -9,6 +9,7 @@
 import sys
 from dataclasses import replace
 from pathlib import Path
+
 from pocketrefl.validate import protocol as P
 
 ev = float(sys.argv[2])
