@@ -45,6 +45,13 @@ def main() -> None:
 )
 @clipped_option("bound")
 @neighbourhoods_option("cover")
+@click.option(
+    "--exposure-ev",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Exposure compensation of the simulated camera, stops (the capture guide's: -1).",
+)
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @_friendly
 def demo(
@@ -55,6 +62,7 @@ def demo(
     references: str,
     clipped: str,
     neighbourhoods: str,
+    exposure_ev: float,
     no_progress: bool,
 ) -> None:
     """Simulate a capture of materials not on the chart, reconstruct it, report the error."""
@@ -68,6 +76,7 @@ def demo(
         references=references,
         clipped=clipped,
         neighbourhoods=neighbourhoods,
+        exposure_ev=exposure_ev,
         progress=not no_progress,
     )
 

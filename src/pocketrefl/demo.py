@@ -56,6 +56,7 @@ def run_demo(
     references: str = "local",
     clipped: str = "bound",
     neighbourhoods: str = "cover",
+    exposure_ev: float = 0.0,
 ) -> dict:
     """Run the whole demo and return its summary (also written to ``out/summary.json``).
 
@@ -67,12 +68,15 @@ def run_demo(
     ``neighbourhoods``: ``"cover"`` (default; every reference of the chart in some candidate
     neighbourhood) or ``"drawn"`` (the paper's); see :func:`pocketrefl.pipeline.reconstruct`.
 
+    ``exposure_ev``: the simulated camera's exposure compensation in stops
+    (:class:`pocketrefl.simulate.Sensor`; the capture guide's is -1, the default 0).
+
     ``capture_size`` = (width, height, frames) overrides the capture's size (default
     1280 × 720 × 900, or 640 × 360 × 450 with ``quick``); the tests use a tiny one.
     """
     from .pipeline import reconstruct
     from .render import render_map, side_by_side
-    from .simulate import simulate_capture
+    from .simulate import Sensor, simulate_capture
     from .svbrdf.images import write_png
     from .validate import load_ground_truth, material_errors
     from .validate.errors import observed_errors
@@ -97,6 +101,7 @@ def run_demo(
             seed=seed,
             target="procedural",
             materials=mats,
+            sensor=Sensor(exposure_compensation=exposure_ev),
             progress=progress,
         )
     console.print(
@@ -184,7 +189,13 @@ def run_demo(
         "worst_error": float(means.max()),
         "theta80": _part(errs80),
         "observed": _part(errs_obs),
-        "capture": {"width": w, "height": h, "frames": frames, "seed": seed},
+        "capture": {
+            "width": w,
+            "height": h,
+            "frames": frames,
+            "seed": seed,
+            "exposure_ev": exposure_ev,
+        },
         "resolution": res,
         "reference": result.reference,
         "references": ran,

@@ -34,3 +34,6 @@ def test_demo_writes_everything_and_ends_with_the_summary_line(tmp_path, capsys)
     names = set(summary["materials"])
     assert names and names.isdisjoint(t["name"] for t in chart["tiles"])
     assert names <= {m.name for m in demo_materials()}
+    # the camera's exposure as simulated (no compensation unless --exposure-ev)
+    sensor = json.loads((out / "capture" / "ground_truth" / "sensor.json").read_text())
+    assert summary["capture"]["exposure_ev"] == sensor["settings"]["exposure_compensation"] == 0

@@ -1,9 +1,10 @@
-"""A sweep case of the validation (the 5 cm target) captured with an exposure compensation.
+"""Sweep cases of the validation captured with an exposure compensation.
 
-``python docs/research/clipping/exposure_sweep_case.py OUT EV``: the locality part's
-``sweep-target_mm50.0`` case (640 x 360 x 900, 33 materials, 5 cm target) with
-``Setup.exposure_ev = EV``, reconstructed with ``paper`` and ``local+bound``; writes
-``OUT/validation.json`` as ``pocketrefl validate`` does.
+``python docs/research/clipping/exposure_sweep_case.py OUT EV [CASE,CASE...]``: the locality
+and robustness parts' cases of those names (default ``sweep-target_mm50.0``, the 5 cm target;
+``sweep`` is the baseline) with ``Setup.exposure_ev = EV``, reconstructed with ``paper`` and
+``local+bound``; writes ``OUT/validation.json`` as ``pocketrefl validate`` does (case names
+gain ``-evEV``).
 """
 
 import sys
@@ -13,14 +14,18 @@ from pathlib import Path
 from pocketrefl.validate import protocol as P
 
 ev = float(sys.argv[2])
-base = [c for c in P.plan(False, ["locality"]) if c.name == "sweep-target_mm50.0"][0]
-case = P.Case(
-    f"t5-ev{ev:g}",
-    "locality",
-    replace(base.setup, exposure_ev=ev),
-    base.materials,
-    ["paper", "local+bound"],
-    label=f"target 5 cm, {ev:+g} EV",
-)
-P.plan = lambda quick=False, parts=P.PARTS: [case]
-P.run_validation(Path(sys.argv[1]), parts=["locality"], progress=False)
+names = (sys.argv[3] if len(sys.argv) > 3 else "sweep-target_mm50.0").split(",")
+cases = {c.name: c for c in P.plan(False, ["locality", "robustness"])}
+picked = [
+    P.Case(
+        f"{n}-ev{ev:g}",
+        cases[n].part,
+        replace(cases[n].setup, exposure_ev=ev),
+        cases[n].materials,
+        ["paper", "local+bound"],
+        label=f"{cases[n].label}, {ev:+g} EV",
+    )
+    for n in names
+]
+P.plan = lambda quick=False, parts=P.PARTS: picked
+P.run_validation(Path(sys.argv[1]), parts=["locality", "robustness"], progress=False)
