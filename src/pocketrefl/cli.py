@@ -50,7 +50,8 @@ def main() -> None:
     type=float,
     default=0.0,
     show_default=True,
-    help="Exposure compensation of the simulated camera, stops (the capture guide's: -1).",
+    help="Exposure compensation of the simulated camera, stops (the capture guide's for "
+    "polished metals: -1).",
 )
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @_friendly
