@@ -264,10 +264,7 @@ def locality_setup(samples, chart: Chart, progress: bool):
         return fallback(f"the camera and light could not be estimated ({e})")
     info["camera"] = camera.to_dict()
     info["light"] = light.to_dict()
-    # a gain outside its range alone may be a tile the sweep never lights (its gain is then
-    # unconstrained): decided below, once the data say which highlights are measured
-    gains_only = getattr(light, "checks_failed", None) == ["gains"]
-    if not light.converged and not gains_only:
+    if not light.converged:
         return fallback(f"the light path fit is unreliable ({light.reason})")
     B, B_sat = measured_tile_responses(samples, chart, light.exposure_ratio)
     gains = reference_gains(light.tile_specular, B, B_sat)
@@ -280,10 +277,6 @@ def locality_setup(samples, chart: Chart, progress: bool):
     unmeasured = ~(gain_errors(light.tile_specular, B, B_sat, gains) <= MAX_GAIN_ERROR)
     if unmeasured.all():
         return fallback("the capture measures no tile's highlight")
-    if not light.converged:  # the path's fit is kept only if none of those tiles is measured
-        if any(not unmeasured[names.index(n)] for n in light.gains_out):
-            return fallback(f"the light path fit is unreliable ({light.reason})")
-        info["light_gains_unconstrained"] = list(light.gains_out)
     if unmeasured.any():
         lit = ~unmeasured & ~weak
         gains = np.where(unmeasured, np.median(gains[lit if lit.any() else ~unmeasured]), gains)

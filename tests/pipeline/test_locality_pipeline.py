@@ -146,48 +146,6 @@ def test_a_tile_the_light_never_reaches_keeps_the_local_path(capture, runs, monk
     assert "never reaches the highlight of chrome" in capsys.readouterr().err.replace("\n", " ")
 
 
-@pytest.mark.parametrize("lit", [False, True])
-def test_a_light_fit_failing_on_an_unlit_tiles_gain_alone_keeps_the_local_path(
-    capture, runs, monkeypatch, lit
-):
-    """The light fit's only failed check is a gain out of range (chrome's; the 20 cm target at
-    -1 EV): if the data measure no highlight of that tile its gain was unconstrained, and the
-    run stays local (the tile scaled by the median gain); if they do, it falls back."""
-    import dataclasses
-
-    import pocketrefl.geometry as geometry
-
-    real = geometry.estimate_light_path
-
-    def wild(samples, chart, *args, **kwargs):
-        est = real(samples, chart, *args, **kwargs)
-        j = [t.name for t in chart.specular].index("chrome")
-        spec, gains = est.tile_specular.copy(), est.gains.copy()
-        if not lit:
-            spec[j] = 0.0
-        gains[j] = 3.0
-        return dataclasses.replace(
-            est,
-            tile_specular=spec,
-            gains=gains,
-            converged=False,
-            reason="tile gains outside (0.7, 1.4): ['chrome']",
-            checks_failed=["gains"],
-            gains_out=["chrome"],
-        )
-
-    monkeypatch.setattr(geometry, "estimate_light_path", wild)
-    r = reconstruct(capture, None, resolution=RES, references="local", progress=False)
-    loc = r.diagnostics["locality"]
-    if lit:
-        assert r.diagnostics["references"] == "chart"
-        assert "tile gains outside" in loc["fallback"]
-    else:
-        assert r.diagnostics["references"] == "local" and "fallback" not in loc
-        assert loc["gains_unmeasured"] == ["chrome"]
-        assert loc["light_gains_unconstrained"] == ["chrome"]
-
-
 @pytest.mark.parametrize(
     "option, value, message",
     [

@@ -183,13 +183,6 @@ class LightEstimate:
         to the paper's path (DTW-aligned shared references).
     reason
         Why :attr:`converged` is False ('' when it is True).
-    checks_failed
-        Which checks failed, by key: ``"path"`` (not finite), ``"residual"``, ``"gains"`` (a
-        tile's gain outside :data:`GAIN_RANGE`), ``"roughness"``, ``"height"``, ``"solver"``.
-    gains_out
-        The tiles whose gains are outside :data:`GAIN_RANGE`. A tile the sweep never lights
-        leaves its gain unconstrained: :func:`pocketrefl.pipeline.locality_setup` then keeps
-        the path if the data measure none of those tiles' highlights.
     x_center_mm
         ``(n_passes,)`` fitted x_c per pass.
     nfev, renders
@@ -217,8 +210,6 @@ class LightEstimate:
     seconds: float
     converged: bool = True
     reason: str = ""
-    checks_failed: list[str] = field(default_factory=list)
-    gains_out: list[str] = field(default_factory=list)
     x_center_mm: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     nfev: int = 0
     renders: int = 0
@@ -865,21 +856,21 @@ def estimate_light_path(
     tile_res = np.array([
         np.sqrt(np.mean(r_all[j][used[j]] ** 2)) if used[j].any() else np.nan for j in range(J)
     ])  # fmt: skip
-    failed: dict[str, str] = {}
+    reasons = []
     if not np.isfinite(ends).all():
-        failed["path"] = "the path is not finite"
+        reasons.append("the path is not finite")
     if not resid_rms < _MAX_RESIDUAL_RMS:
-        failed["residual"] = f"residual rms {resid_rms:.3g} above {_MAX_RESIDUAL_RMS}"
+        reasons.append(f"residual rms {resid_rms:.3g} above {_MAX_RESIDUAL_RMS}")
     bad_g = [n.name for n, g in zip(model.spec, gains, strict=True)
              if not GAIN_RANGE[0] <= g <= GAIN_RANGE[1]]  # fmt: skip
     if bad_g:
-        failed["gains"] = f"tile gains outside {GAIN_RANGE}: {bad_g}"
+        reasons.append(f"tile gains outside {GAIN_RANGE}: {bad_g}")
     if rough_prior and np.any(np.abs(lm) > 4 * rough_prior):
-        failed["roughness"] = f"roughness corrections beyond 4 sigma ({np.abs(lm).max():.3g})"
+        reasons.append(f"roughness corrections beyond 4 sigma ({np.abs(lm).max():.3g})")
     if np.isfinite(ends).all() and not (ends[:, :, 2].min() > camera.eye[2] * 0.2):
-        failed["height"] = f"non-physical tube height (min {ends[:, :, 2].min():.0f} mm)"
+        reasons.append(f"non-physical tube height (min {ends[:, :, 2].min():.0f} mm)")
     if any(s < 0 for s in statuses):
-        failed["solver"] = "the solver failed"
+        reasons.append("the solver failed")
     return LightEstimate(
         ends=ends,
         beta=beta,
@@ -892,10 +883,8 @@ def estimate_light_path(
         residual_rms=resid_rms,
         tile_residual=tile_res,
         seconds=time.perf_counter() - t0,
-        converged=not failed,
-        reason="; ".join(failed.values()),
-        checks_failed=list(failed),
-        gains_out=bad_g,
+        converged=not reasons,
+        reason="; ".join(reasons),
         x_center_mm=np.array(xcs),
         nfev=nfev,
         renders=model.n_render,
