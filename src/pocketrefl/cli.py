@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ._shared.cli import clipped_option, device_option, neighbourhoods_option
+from ._shared.cli import clipped_option, device_option, exposure_option, neighbourhoods_option
 from ._shared.cli import friendly as _friendly
 from ._shared.progress import console
 from .scale._cli import scale_kwargs, scale_options
@@ -45,14 +45,7 @@ def main() -> None:
 )
 @clipped_option("bound")
 @neighbourhoods_option("cover")
-@click.option(
-    "--exposure-ev",
-    type=float,
-    default=0.0,
-    show_default=True,
-    help="Exposure compensation of the simulated camera, stops (the capture guide's for "
-    "polished metals: -1).",
-)
+@exposure_option
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @_friendly
 def demo(
@@ -106,14 +99,7 @@ def demo(
     default=None,
     help="chart.json to simulate (default: the shipped chart).",
 )
-@click.option(
-    "--exposure-ev",
-    type=float,
-    default=0.0,
-    show_default=True,
-    help="Exposure compensation of the camera's auto-exposure, stops (the capture guide's -1 "
-    "keeps white metals' highlights measured).",
-)
+@exposure_option
 @click.option("--video", is_flag=True, help="Also encode capture.mp4 (H.264) with PyAV.")
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @_friendly

@@ -76,6 +76,19 @@ def neighbourhoods_option(default: str):
     )
 
 
+def exposure_option(fn):
+    """The ``--exposure-ev`` option of the commands that simulate a capture:
+    :class:`pocketrefl.simulate.Sensor`'s ``exposure_compensation``."""
+    return click.option(
+        "--exposure-ev",
+        type=float,
+        default=0.0,
+        show_default=True,
+        help="Exposure compensation of the simulated camera's auto-exposure, stops (the "
+        "capture guide's for polished metals: -1, which keeps their highlights measured).",
+    )(fn)
+
+
 def device_option(fn):
     """The ``--device cpu|gpu|auto`` option of the commands that reconstruct:
     :func:`pocketrefl.pipeline.reconstruct`'s ``device``."""
