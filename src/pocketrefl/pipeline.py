@@ -136,6 +136,12 @@ NEIGHBOURHOOD_METHODS = ("drawn", "cover")
 #: measured gain clamped into the allowed range rather than failing the estimate.
 WEAK_SPECULAR = 0.4
 
+#: :func:`unswept_references`: a reference whose response integrates to under this fraction of
+#: the median reference's was never reached by the sweep (the 20 cm validation target at -1 EV:
+#: chrome 0.0000, chrome-steel 0.0000, silicon-nitrade 0.002; the least of the swept tiles
+#: there 0.11).
+UNSWEPT = 0.01
+
 #: Texels per block of the locality-aware solve (bounds its per-texel responses in memory:
 #: ~170 kB a texel at 900 frames and 23 references).
 LOCAL_BLOCK = 512
@@ -196,8 +202,31 @@ def _chart_key(cal: Calibrated, ref: int, *options: Any) -> tuple[Any, ...]:
     return (h.hexdigest(), ref, tuple(cal.tile_names), options)
 
 
-def _chart_side(chart, cal, ref, align, band, k, n_candidates, seed, neighbourhoods="drawn"):
-    """The chart tiles aligned to the reference, a, B, B_sat (Eqs. 12-13), the neighbourhoods."""
+def unswept_references(B: NDArray[np.float64], B_sat: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """The references whose highlight the sweep never reached: ``∫ max(b_j, 0) dt`` over the
+    unclipped frames under :data:`UNSWEPT` of the median reference's.
+
+    Over a sweep that crosses its lobe, a reference's b_j (Eq. 13: per unit specular albedo)
+    integrates to about the part of the lobe swept, much the same for every tile; a tile the
+    light never reaches integrates to its noise.
+    """
+    ok = ~np.asarray(B_sat, bool) & np.isfinite(B)
+    integral = np.sum(np.where(ok, np.clip(B, 0.0, None), 0.0), axis=1)
+    return integral < UNSWEPT * float(np.median(integral))
+
+
+def _flagged(chart: Chart, flags: NDArray[np.bool_] | None) -> list[str]:
+    """Names of the chart's specular tiles where ``flags`` (``chart.specular`` order) holds."""
+    if flags is None:
+        return []
+    return [t.name for t, f in zip(chart.specular, flags, strict=True) if f]
+
+
+def _chart_side(
+    chart, cal, ref, align, band, k, n_candidates, seed, neighbourhoods="drawn", drop_unswept=False
+):
+    """The chart tiles aligned to the reference, a, B, B_sat (Eqs. 12-13), the neighbourhoods,
+    and which references are left out as unswept (``drop_unswept``: their b_j set to 0)."""
     if align:
         tiles_al = align_batch(
             cal.tiles_match[ref], cal.tiles_match, cal.tiles, flags=~cal.tiles_valid, band=band
@@ -205,11 +234,13 @@ def _chart_side(chart, cal, ref, align, band, k, n_candidates, seed, neighbourho
     else:
         tiles_al = _identity_alignment(cal.tiles, ~cal.tiles_valid)
     a, B, B_sat, _ = normalized_responses(chart, tiles_al.warped, tiles_al.flags, cal.tile_names)
+    unswept = unswept_references(B, B_sat) if drop_unswept else np.zeros(len(B), bool)
+    B[unswept] = 0.0
     B0 = np.where(B_sat, 0.0, B)
     nb = candidate_neighbourhoods(
         B0, k=min(k, len(B)), samples=n_candidates, seed=seed, cover=neighbourhoods == "cover"
     )
-    return tiles_al, a, B, B_sat, nb
+    return tiles_al, a, B, B_sat, nb, unswept
 
 
 def _json_ready(x: Any) -> Any:
@@ -238,6 +269,7 @@ def locality_setup(samples, chart: Chart, progress: bool):
     report, or ``(None, report)`` where the estimate is unreliable (the paper's path then runs).
     """
     from .geometry import estimate_camera, estimate_light_path
+    from .geometry.light import RETRY_INIT_SHARE
     from .reconstruct.locality import (
         GAIN_RANGE,
         MAX_GAIN_ERROR,
@@ -246,6 +278,7 @@ def locality_setup(samples, chart: Chart, progress: bool):
         measured_tile_responses,
         reference_gains,
         specular_fractions,
+        unlit_tiles,
     )
 
     info: dict[str, Any] = {}
@@ -262,6 +295,16 @@ def locality_setup(samples, chart: Chart, progress: bool):
         light = estimate_light_path(samples, chart, camera, progress=progress)
     except InputError as e:
         return fallback(f"the camera and light could not be estimated ({e})")
+    if not light.converged:  # once more, from the strongest highlights only
+        try:
+            retry = estimate_light_path(
+                samples, chart, camera, init_share=RETRY_INIT_SHARE, progress=progress
+            )
+        except InputError:
+            retry = None
+        if retry is not None and retry.converged:
+            info["light_retry"] = {"init_share": RETRY_INIT_SHARE, "first": light.to_dict()}
+            light = retry
     info["camera"] = camera.to_dict()
     info["light"] = light.to_dict()
     if not light.converged:
@@ -273,14 +316,19 @@ def locality_setup(samples, chart: Chart, progress: bool):
     # only clamped (a video's colour conversion put green-fabric's at 0.67)
     weak = specular_fractions(chart, light.tile_specular) < WEAK_SPECULAR
     # a tile whose highlight the sweep never reaches has no measured gain: its known BRDF is
-    # scaled like the lit tiles' (the 20 cm validation target fell back for chrome's alone)
-    unmeasured = ~(gain_errors(light.tile_specular, B, B_sat, gains) <= MAX_GAIN_ERROR)
+    # scaled like the lit tiles' (the 20 cm validation target fell back for chrome's alone).
+    # So is one whose model highlight stays within the noise (unlit): its gain is noise however
+    # small its relative error (chrome-steel's -441.6 on the 20 cm target at -1 EV)
+    unlit = unlit_tiles(light.tile_specular, B, B_sat, gains)
+    if unlit.any():
+        info["tiles_unlit"] = _flagged(chart, unlit)
+    unmeasured = ~(gain_errors(light.tile_specular, B, B_sat, gains) <= MAX_GAIN_ERROR) | unlit
     if unmeasured.all():
         return fallback("the capture measures no tile's highlight")
     if unmeasured.any():
         lit = ~unmeasured & ~weak
         gains = np.where(unmeasured, np.median(gains[lit if lit.any() else ~unmeasured]), gains)
-        info["gains_unmeasured"] = [n for n, u in zip(names, unmeasured, strict=True) if u]
+        info["gains_unmeasured"] = _flagged(chart, unmeasured)
         console.print(
             f"[bold]warning[/]: the light never reaches the highlight of "
             f"{', '.join(info['gains_unmeasured'])} (their gains' errors exceed "
@@ -292,7 +340,7 @@ def locality_setup(samples, chart: Chart, progress: bool):
     clamp = off & weak & np.isfinite(gains)
     if clamp.any():
         gains = np.clip(gains, *GAIN_RANGE)
-        info["gains_clamped"] = [n for n, c in zip(names, clamp, strict=True) if c]
+        info["gains_clamped"] = _flagged(chart, clamp)
         off &= ~clamp
     if off.any():
         bad = ", ".join(f"{n} {g:.3g}" for n, g, o in zip(names, gains, off, strict=True) if o)
@@ -302,7 +350,7 @@ def locality_setup(samples, chart: Chart, progress: bool):
         )
     # a tile of a tiled run is a window of the whole map (pocketrefl.scale)
     full = tuple(samples.extra.get("map_resolution", samples.resolution))
-    return LocalReferences(camera, light, gains, full, chart), info
+    return LocalReferences(camera, light, gains, full, chart, unlit=unlit), info
 
 
 def _solve_local(refs, cal: Calibrated, samples, nb, bar, clipped="drop") -> SolveResult:
@@ -468,6 +516,7 @@ def reconstruct_samples(
                     chart_cache[key] = locality_setup(samples, chart, progress)
                 local, locality = chart_cache[key]
     off_scale = None if local is None else local.light.exposure_ratio
+    unlit = [] if local is None else _flagged(chart, local.unlit)
     with timings.stage("calibrate", P):
         d_lamb = np.asarray(chart.lambertian.brdf.diffuse, np.float32)
         if repair:  # r̄ · d_L straight from the fused kernel (bit for bit the product after)
@@ -478,6 +527,7 @@ def reconstruct_samples(
                 scale=d_lamb,
                 overwrite=overwrite_samples,
                 off_scale=off_scale,
+                unlit=unlit,
             )
         else:  # the matching signals come from the unscaled r̄
             cal = calibrate(
@@ -486,6 +536,7 @@ def reconstruct_samples(
                 keep_partial=False,
                 overwrite=overwrite_samples,
                 off_scale=off_scale,
+                unlit=unlit,
             )
             z_t = np.zeros(cal.target_valid.shape, bool)
             cal.target_match = matching_signal(cal.target, z_t, cal.frame_valid)
@@ -499,19 +550,25 @@ def reconstruct_samples(
         console.print(f"canonical reference: [bold]{cal.tile_names[ref]}[/]")
     with progress_bar(progress) as bar:
         with timings.stage("align", P + len(cal.tile_names)):
-            key = (
-                None
-                if chart_cache is None
-                else _chart_key(cal, ref, align, band, k, n_candidates, seed, neighbourhoods)
-            )
+            # the project's path fell back to the chart's: a reference the sweep never
+            # reached is left out (its b_j is noise, which a bounded fit weighs up without end)
+            drop = references == "local" and local is None
+            options = (align, band, k, n_candidates, seed, neighbourhoods, drop)
+            key = None if chart_cache is None else _chart_key(cal, ref, *options)
             if key is not None and key in chart_cache:
-                tiles_al, a, B, B_sat, nb = chart_cache[key]
+                tiles_al, a, B, B_sat, nb, unswept = chart_cache[key]
             else:
-                tiles_al, a, B, B_sat, nb = _chart_side(
-                    chart, cal, ref, align, band, k, n_candidates, seed, neighbourhoods
-                )
+                tiles_al, a, B, B_sat, nb, unswept = _chart_side(chart, cal, ref, *options)
                 if key is not None:
-                    chart_cache[key] = (tiles_al, a, B, B_sat, nb)
+                    chart_cache[key] = (tiles_al, a, B, B_sat, nb, unswept)
+                if unswept.any():  # once per capture (a tiled run's tiles share the cache)
+                    console.print(
+                        f"[bold]warning[/]: the light never reaches the highlight of "
+                        f"{', '.join(_flagged(chart, unswept))}: left out of the fit. "
+                        f"Sweep the light over the whole chart to use them."
+                    )
+            if unswept.any():
+                locality["references_unswept"] = _flagged(chart, unswept)
             if local is not None:  # the references are rendered in the capture's own frames
                 target_al = _identity_alignment(cal.target, ~cal.target_valid)
             elif align:

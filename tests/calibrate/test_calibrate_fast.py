@@ -383,3 +383,21 @@ def test_scale_shape_is_checked():
     smp = _samples(np.random.default_rng(4), P=4, T=5)
     with pytest.raises(ShapeError):
         calibrate(smp, scale=[1.0, 2.0])
+
+
+def test_a_dark_specular_tile_is_refused_unless_named_unlit():
+    """A specular tile that stays dark in every frame is a covered tile or wrong corners
+    (check_chart_signal), unless ``unlit`` names it: a light model says the sweep never
+    reaches it (the 20 cm target at -1 EV, chrome). Nothing else of the calibration moves."""
+    rng = np.random.default_rng(11)
+    smp = _samples(rng, 5, 8)
+    lit = calibrate(smp)
+    dark = Samples(**{**smp.__dict__, "tiles": smp.tiles.copy()})
+    dark.tiles[1] = 0.0
+    with pytest.raises(InputError, match="'gloss' never lights up"):
+        calibrate(dark)
+    cal = calibrate(dark, unlit=["gloss"])
+    assert _same(cal.target, lit.target) and _same(cal.target_valid, lit.target_valid)
+    assert not cal.tiles[1].any()
+    with pytest.raises(InputError, match="'gloss' never lights up"):
+        calibrate(dark, unlit=["lambertian"])  # only the named tile may stay dark

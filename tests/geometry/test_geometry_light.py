@@ -200,6 +200,9 @@ def test_light_path_bad_input(small_capture, fit):
     for bad in (0.0, -1.0, np.nan):
         with pytest.raises(InputError, match="data_weight"):
             estimate_light_path(s, chart, cam, data_weight=bad)
+    for bad in (-0.1, 1.0, np.nan):
+        with pytest.raises(InputError, match="init_share"):
+            estimate_light_path(s, chart, cam, init_share=bad)
 
 
 def test_light_path_flags_a_bad_fit(small_capture, fit):
@@ -239,3 +242,30 @@ def test_light_path_several_passes(small_capture, fit):
     # the path is a sensible one (the coarse options of this test: a few mm in y)
     ey, _ = path_errors(two, np.concatenate([small_capture.ends_gt] * 2))
     assert np.sqrt(np.mean(ey**2)) < 30.0
+
+
+def test_highlight_frames_with_a_share_keep_the_strongest():
+    """The initialisation's highlight times: a tile with no clear rise is dropped; with
+    ``share`` only the tiles rising by that share of the strongest one's are kept, the same
+    centroids (share 0: every clear one, in order)."""
+    from pocketrefl.geometry.light import _highlight_frames
+
+    T = 200
+    t = np.arange(T)
+    base = 0.05
+    rises = [10.0, 2.0, 0.5, 0.001]  # the last: under 5 % of its baseline
+    centres = [50, 90, 130, 170]
+    u = np.stack(
+        [
+            base + a * np.exp(-0.5 * ((t - c) / 3.0) ** 2)
+            for a, c in zip(rises, centres, strict=True)
+        ]
+    )
+    u = np.repeat(u[:, :, None] / 3, 3, axis=2)
+    valid = np.ones((4, T), bool)
+    keep, frames = _highlight_frames(u, valid, [0, 1, 2, 3])
+    assert keep == [0, 1, 2]
+    np.testing.assert_allclose(frames, centres[:3], atol=1e-6)
+    keep, frames = _highlight_frames(u, valid, [0, 1, 2, 3], 0.1)
+    assert keep == [0, 1]  # 0.5 < 0.1 x 10
+    np.testing.assert_allclose(frames, centres[:2], atol=1e-6)

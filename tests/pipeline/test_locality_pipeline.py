@@ -146,6 +146,68 @@ def test_a_tile_the_light_never_reaches_keeps_the_local_path(capture, runs, monk
     assert "never reaches the highlight of chrome" in capsys.readouterr().err.replace("\n", " ")
 
 
+def test_a_failed_light_fit_is_tried_once_more_from_the_strongest_highlights(
+    capture, runs, monkeypatch
+):
+    """A first fit that fails its checks (the 20 cm target at -1 EV: a path 163 mm too high,
+    led there by weak highlights) is re-run with ``init_share=RETRY_INIT_SHARE``; if that one
+    converges the run stays local and ``method.locality.light_retry`` keeps the first's report.
+    Here the first is made to fail; the second is the real fit."""
+    import dataclasses
+
+    import pocketrefl.geometry as geometry
+    from pocketrefl.geometry.light import RETRY_INIT_SHARE
+
+    real = geometry.estimate_light_path
+    shares = []
+
+    def first_fails(samples, chart, camera, **kwargs):
+        shares.append(kwargs.get("init_share", 0.0))
+        est = real(samples, chart, camera, **kwargs)
+        if len(shares) == 1:
+            return dataclasses.replace(est, converged=False, reason="a test says so")
+        return est
+
+    monkeypatch.setattr(geometry, "estimate_light_path", first_fails)
+    r = reconstruct(capture, None, resolution=RES, references="local", progress=False)
+    assert shares == [0.0, RETRY_INIT_SHARE]
+    loc = r.diagnostics["locality"]
+    assert r.diagnostics["references"] == "local" and "fallback" not in loc
+    assert loc["light_retry"]["init_share"] == RETRY_INIT_SHARE
+    assert loc["light_retry"]["first"]["reason"] == "a test says so"
+    assert loc["light"]["converged"] is True
+
+
+def test_a_fallback_leaves_out_the_references_the_sweep_never_reached(
+    capture, runs, monkeypatch, capsys
+):
+    """Where the project's path falls back to the chart's, a reference whose response
+    integrates to noise (pipeline.unswept_references) is left out of the fit: the 20 cm target
+    at -1 EV, where the bounded fit weighed chrome's noise up to 2811.7 / 41905.0 % observed.
+    No tile of this capture is unswept, so the share is raised here until the weakest go."""
+    from types import SimpleNamespace
+
+    import pocketrefl.geometry as geometry
+    import pocketrefl.pipeline as pipeline
+    from pocketrefl.chart import load_chart
+
+    chart, _ = runs
+
+    def failing(*args, **kwargs):
+        return SimpleNamespace(converged=False, reason="a test says so", to_dict=lambda: {})
+
+    monkeypatch.setattr(geometry, "estimate_light_path", failing)
+    monkeypatch.setattr(pipeline, "UNSWEPT", 0.3)
+    r = reconstruct(capture, None, resolution=RES, references="local", progress=False)
+    gone = r.diagnostics["locality"]["references_unswept"]
+    names = [t.name for t in load_chart(capture / "chart.json").specular]
+    assert 0 < len(gone) < len(names)
+    assert "left out of the fit" in capsys.readouterr().err.replace("\n", " ")
+    used = np.unique(r.svbrdf.lobe_index[r.svbrdf.lobe_weight > 0])
+    assert not {names[j] for j in used} & set(gone)  # none of them carries weight
+    assert "references_unswept" not in chart.diagnostics["locality"]  # the paper's: untouched
+
+
 @pytest.mark.parametrize(
     "option, value, message",
     [

@@ -29,7 +29,7 @@ import pocketrefl
 from pocketrefl.brdf import get_material
 from pocketrefl.brdf.split import split
 from pocketrefl.chart import load_chart
-from pocketrefl.pipeline import choose_reference, reconstruct
+from pocketrefl.pipeline import UNSWEPT, choose_reference, reconstruct, unswept_references
 from pocketrefl.svbrdf.images import read_exr
 from pocketrefl.validate import load_ground_truth, material_errors
 
@@ -327,3 +327,20 @@ def test_white_clipped_highlights_are_mapped_and_reported(tmp_path: Path, capsys
     assert clip["max_fraction"] == pytest.approx(float(frac.max()))
     said = capsys.readouterr()
     assert "every channel clips" in said.out + said.err
+
+
+def test_unswept_references_are_the_ones_the_light_never_reaches():
+    """Over a sweep that crosses a lobe, b_j integrates to about the lobe's swept part, whatever
+    its width (a Gaussian of height h and width w: h w √π); a tile the light never reaches
+    integrates to its noise. Clipped frames do not count."""
+    rng = np.random.default_rng(2)
+    t = np.linspace(-1, 1, 900)
+    widths = np.array([0.005, 0.02, 0.05, 0.1, 0.3])
+    B = np.exp(-((t[None] / widths[:, None]) ** 2)) / widths[:, None]  # equal integrals
+    B = np.vstack([B, 1e-3 * rng.standard_normal(900), 0.3 * B[0]])
+    sat = np.zeros(B.shape, bool)
+    assert unswept_references(B, sat).tolist() == [False] * 5 + [True, False]
+    sat[6] = np.abs(t) < 0.5  # its whole highlight clipped: nothing of it is read
+    assert unswept_references(B, sat)[6]
+    B[5] = 0.5 * UNSWEPT * B[2]  # just under the share of the median's integral
+    assert unswept_references(B, np.zeros(B.shape, bool))[5]

@@ -19,11 +19,13 @@ from pocketrefl.chart import load_chart
 from pocketrefl.geometry import render_points
 from pocketrefl.pipeline import normalized_responses
 from pocketrefl.reconstruct.locality import (
+    MAX_GAIN_ERROR,
     LocalReferences,
     gain_errors,
     leave_out_unobserved,
     measured_tile_responses,
     reference_gains,
+    unlit_tiles,
 )
 from pocketrefl.reconstruct.solve import bounded_components, solve_pixels, solve_pixels_local
 
@@ -150,6 +152,28 @@ def test_gain_errors_are_the_slopes_standard_errors():
     np.testing.assert_allclose(err[:2], sigma / (np.abs(gains[:2]) * norm), rtol=0.03)
     assert err[0] < 1e-3 < 0.05 < err[1]  # a lit tile, a tile that never rises above the noise
     assert np.isinf(err[2]) and np.isinf(err[3])  # no model at all, no gain
+    absolute = gain_errors(model, meas, sat, gains, relative=False)
+    np.testing.assert_allclose(absolute[:2], sigma / norm, rtol=0.03)
+    assert np.isinf(absolute[2]) and np.isinf(absolute[3])
+
+
+def test_unlit_tiles_tell_a_highlight_never_reached_from_a_covered_tile():
+    """Unlit: the model's own response is within the noise (σ / ‖m‖ > MAX_GAIN_ERROR). A
+    covered tile (the model lit, the reading 0) has a well-measured gain of ~0, so it is lit
+    although its gain's *relative* error is huge: calibration still refuses it as dark."""
+    rng = np.random.default_rng(6)
+    T, sigma = 900, 0.01
+    t = np.linspace(-1, 1, T)
+    model = np.vstack([np.exp(-((t / 0.05) ** 2)), 1e-4 * np.exp(-((t / 0.05) ** 2)),
+                       np.exp(-((t / 0.05) ** 2)), np.zeros(T)])  # fmt: skip
+    meas = np.vstack([model[0], model[1], 0 * model[2], model[3]])
+    meas = meas + sigma * rng.standard_normal(meas.shape)
+    sat = np.zeros(model.shape, bool)
+    gains = reference_gains(model, meas, sat)
+    unlit = unlit_tiles(model, meas, sat, gains)
+    assert unlit.tolist() == [False, True, False, True]
+    assert abs(gains[2]) < 0.05  # the covered tile: measured, near 0
+    assert gain_errors(model, meas, sat, gains)[2] > MAX_GAIN_ERROR
 
 
 @dataclass
@@ -244,6 +268,38 @@ def test_references_a_texel_does_not_see_are_left_out(local_setup):
     assert gone[:, 0].all() and not gone[:, 1:].any()
     np.testing.assert_array_equal(Bs[:, 0], 0.0)
     np.testing.assert_array_equal(Bs[:, 1:], B[:, 1:])
+
+
+def test_an_unlit_references_support_is_its_peak_over_the_map(local_setup):
+    """A tile the sweep never reaches has a peak of noise (here 1e-6 of the texels'): against
+    it every texel would keep the reference, however faint (the 20 cm target at -1 EV: chrome
+    at specular coefficients of 10^3-10^4 on matte texels). Flagged unlit, its support is
+    measured against its largest b_j(x) over the map, which on a map no larger than the peak
+    grid is every texel's (exact)."""
+    import dataclasses
+
+    chart, light, gains = local_setup
+    res = (4, 3)
+    _, B = LocalReferences(_Camera(), light, gains, res, chart, support=0).rows(0, 4)
+    texel_peak = B.max(axis=2)
+    tile = np.ones_like(light.tile_specular) * (texel_peak.max(axis=0) / gains)[:, None]
+    tile[1] *= 1e-6
+    dim = dataclasses.replace(light, tile_specular=tile)
+    unlit = np.zeros(len(gains), bool)
+    unlit[1] = True
+    p1 = texel_peak[:, 1]
+    support = float(np.median(p1) / p1.max())  # about half the texels under it
+    refs = LocalReferences(_Camera(), dim, gains, res, chart, support=support, unlit=unlit)
+    np.testing.assert_allclose(refs.map_peaks, texel_peak.max(axis=0), rtol=1e-12)
+    _, Bu = refs.rows(0, 4)
+    gone = p1 < support * p1.max()
+    assert gone.any() and not gone.all()
+    np.testing.assert_array_equal(Bu[gone, 1], 0.0)
+    np.testing.assert_array_equal(Bu[~gone, 1], B[~gone, 1])
+    _, Bk = LocalReferences(_Camera(), dim, gains, res, chart, support=support).rows(0, 4)
+    assert (Bk[:, 1].max(axis=1) > 0).all()  # not flagged: kept at every texel
+    with pytest.raises(InputError, match="unlit"):
+        LocalReferences(_Camera(), light, gains, res, chart, unlit=unlit[:2])
 
 
 def test_references_peaking_in_invalid_frames_are_left_out():

@@ -17,6 +17,7 @@ no ``(P, T, 3)`` temporary. Array functions put time on the second-to-last axis 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -386,6 +387,7 @@ def calibrate(
     scale: ArrayLike | None = None,
     overwrite: bool = False,
     off_scale: ArrayLike | None = None,
+    unlit: Sequence[str] = (),
 ) -> Calibrated:
     """Calibrate every target texel and chart tile of a sampled capture (method.md §4).
 
@@ -407,6 +409,10 @@ def calibrate(
     ``off_scale`` (``(T, 3)``) scales the light-off values per frame before they are
     subtracted, for tiles and target alike (:func:`subtract_ambient`); ``None``: Eq. 5 as the
     paper.
+
+    ``unlit`` names specular tiles a light model says the sweep never reaches
+    (:func:`pocketrefl.reconstruct.locality.unlit_tiles`): :func:`check_chart_signal` does not
+    refuse them for staying dark.
 
     Parameters
     ----------
@@ -449,7 +455,9 @@ def calibrate(
     bad = np.nonzero(~frame_valid)[0]
     if bad.size:  # Lambertian tile clipped: Eq. 5 is undefined there too
         tiles_cal[:, bad] = 0.0
-    check_chart_signal(samples, tiles_partial, tiles_cal, frame_valid, chart, floor=floor)
+    check_chart_signal(
+        samples, tiles_partial, tiles_cal, frame_valid, chart, floor=floor, unlit=unlit
+    )
     tiles_valid = ~samples.tiles_saturated & frame_valid[None, :]
     tiles_valid &= np.isfinite(luminance(tiles_cal))
     target_partial, target_cal, target_valid, target_match = _calibrate_target(
@@ -578,6 +586,7 @@ def check_chart_signal(
     chart: Any = None,
     *,
     floor: float = LAMBERTIAN_FLOOR,
+    unlit: Sequence[str] = (),
 ) -> None:
     """Refuse a capture whose chart tiles carry no usable signal (wrong corners, covered tiles).
 
@@ -586,7 +595,8 @@ def check_chart_signal(
     * no frame has a usable Lambertian tile: r̃_L below ``floor`` or clipped in every frame, so
       Eq. 5 is undefined throughout;
     * a specular reference never lights up: its ambient-free luminance stays below ``floor`` in
-      every frame;
+      every frame (unless ``unlit`` names it: a light model then says the sweep never reaches
+      its highlight, e.g. a near-mirror tile beside a large target at -1 EV);
     * (with ``chart``) the tiles all look alike: the medians over the valid frames of their
       calibrated luminances spread by less than :data:`TILES_ALIKE_SPREAD` although the chart's
       diffuse albedos relative to the Lambertian standard spread by more than 0.5, i.e. every
@@ -607,6 +617,8 @@ def check_chart_signal(
         Optional chart, for the expected albedos.
     floor
         Darkest usable value (relative linear units).
+    unlit
+        Names of specular tiles that may stay dark.
     """
     file = samples.extra.get("capture")
     lamb = samples.lambertian_index
@@ -626,7 +638,7 @@ def check_chart_signal(
             )
         raise InputError(problem, file=file, field="chart.corners_px", hint=_CORNERS_HINT)
     for j, role in enumerate(samples.tile_roles):
-        if role != "specular":
+        if role != "specular" or samples.tile_names[j] in unlit:
             continue
         top = float(lum[j].max(initial=0.0))
         if not top >= floor:

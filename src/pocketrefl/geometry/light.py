@@ -63,6 +63,7 @@ __all__ = [
     "DEFAULT_KNOTS",
     "TILE_POINTS",
     "DATA_WEIGHT",
+    "RETRY_INIT_SHARE",
     "ends_from_path",
 ]
 
@@ -70,6 +71,14 @@ DEFAULT_KNOTS = (15, 12, 12)
 """B-spline intervals of y(t), z(t) and yaw(t) over a pass (about 2 s each over 900 frames)."""
 SHARP_ROUGHNESS = 0.05
 """Tiles with packed roughness below this give the highlight times of the initialisation."""
+RETRY_INIT_SHARE = 0.1
+"""``init_share`` of the second try where a fit fails its checks
+(:func:`pocketrefl.pipeline.locality_setup`): the initialisation's highlight times then come
+only from the sharp tiles whose highlight rises by at least this share of the strongest one's.
+On the validation's 20 cm target at -1 EV the weak rises of tiles the tube barely or never
+reaches (chrome, chrome-steel, silicon-nitrade, color-changing-paint1: 0.02-0.14 against the
+strongest's 30.8) sent the first fit to a path 163 mm too high (rms), past every check but
+chrome's gain; from the five strongest it converges 5.8 / 13.9 mm off in y / z (rms)."""
 HEIGHT_GRID_MM = (500.0, 700.0, 900.0, 1100.0, 1300.0, 1600.0, 2000.0)
 """Constant tube heights tried by the initialisation."""
 SMOOTHNESS = 0.1
@@ -573,20 +582,28 @@ def _knots(knots: Any, T: int) -> tuple[int, int, int]:
     return tuple(min(v, top) for v in k)  # type: ignore[return-value]
 
 
-def _highlight_frames(u: NDArray, valid: NDArray, sharp: Sequence[int]) -> tuple[list, list]:
+def _highlight_frames(
+    u: NDArray, valid: NDArray, sharp: Sequence[int], share: float = 0.0
+) -> tuple[list, list]:
     """Per sharp tile: the centroid frame of its highlight (above half its peak over the
-    baseline); tiles without a clear highlight are dropped."""
-    keep, frames = [], []
+    baseline); tiles without a clear highlight are dropped, and with ``share`` > 0 those whose
+    rise is under ``share`` times the largest tile's."""
+    rises = {}
     for j in sharp:
-        s = u[j].sum(-1).copy()
         if not valid[j].any():
             continue
+        s = u[j].sum(-1)
         base = float(np.median(s[valid[j]]))
         mx = float(s[valid[j]].max())
-        s[~valid[j]] = mx  # clipped frames are the highlight's
+        if mx - base > 0.05 * max(base, 1e-12):
+            rises[j] = (s, base, mx)
+    top = max((mx - base for _, base, mx in rises.values()), default=0.0)
+    keep, frames = [], []
+    for j, (s, base, mx) in rises.items():
         amp = mx - base
-        if not amp > 0.05 * max(base, 1e-12):
+        if amp < share * top:
             continue
+        s[~valid[j]] = mx  # clipped frames are the highlight's (s is a new array)
         k = np.nonzero(s - base > 0.5 * amp)[0]
         wk = s[k] - base
         keep.append(j)
@@ -608,6 +625,7 @@ def _fit_pass(
     rough_prior: float | None,
     data_weight: float,
     tick: Any,
+    init_share: float = 0.0,
 ) -> dict[str, Any]:
     J, T, _ = u.shape
     peak = np.array([u[j][valid[j]].max() if valid[j].any() else 1.0 for j in range(J)])
@@ -620,7 +638,7 @@ def _fit_pass(
     sharp = [j for j in range(J) if m0[j] < SHARP_ROUGHNESS]
     if len(sharp) < 2:
         sharp = list(np.argsort(m0)[: min(J, 3)])
-    sharp, tj = _highlight_frames(u, valid, sharp)
+    sharp, tj = _highlight_frames(u, valid, sharp, init_share)
     if not sharp:
         raise InputError(
             "no sharp specular tile of the chart shows a highlight in this pass",
@@ -711,6 +729,7 @@ def estimate_light_path(
     knots: tuple[int, int, int] | float = DEFAULT_KNOTS,
     inset: float = TILE_INSET,
     data_weight: float = DATA_WEIGHT,
+    init_share: float = 0.0,
     progress: bool = False,
 ) -> LightEstimate:
     """Estimate the tube's endpoints per frame from the chart tiles' raw readings.
@@ -743,6 +762,10 @@ def estimate_light_path(
     data_weight
         Weight of the data term against the priors (:data:`DATA_WEIGHT`; 1 weighs the
         residuals by 1 / σ of the noise model, the fit of earlier versions).
+    init_share
+        In [0, 1): the initialisation's highlight times come only from the sharp tiles whose
+        highlight rises by at least this share of the strongest one's (0: from every sharp
+        tile with a clear highlight; :data:`RETRY_INIT_SHARE` for a second try).
     progress
         Show a progress bar (stderr).
 
@@ -771,6 +794,9 @@ def estimate_light_path(
     dw = float(data_weight)
     if not (np.isfinite(dw) and dw > 0):
         raise InputError("data_weight must be positive", field="data_weight", value=data_weight)
+    share = float(init_share)
+    if not 0.0 <= share < 1.0:
+        raise InputError("init_share must be in [0, 1)", field="init_share", value=init_share)
     rows, L = _tile_rows(samples, chart)
     tiles = np.asarray(samples.tiles, dtype=np.float64)
     sat = np.asarray(samples.tiles_saturated, dtype=bool)
@@ -824,7 +850,7 @@ def estimate_light_path(
             fit = _fit_pass(
                 model, camera, u[:, cols], valid[:, cols], o, oL, length_mm=tube_length_mm,
                 knots=kn, z_prior_mm=zp, rough_prior=rough_prior, data_weight=dw,
-                tick=lambda: bar.advance(task),
+                tick=lambda: bar.advance(task), init_share=share,
             )  # fmt: skip
             ends[cols] = fit["ends"]
             E, S = fit["E"], fit["S"]

@@ -24,6 +24,7 @@ a 128-texel map move the demo's figures by < 0.01 %, docs/research/locality/esti
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,16 +38,22 @@ __all__ = [
     "LocalReferences",
     "reference_gains",
     "gain_errors",
+    "unlit_tiles",
     "leave_out_unobserved",
     "specular_fractions",
     "COLUMNS",
     "GAIN_RANGE",
     "MAX_GAIN_ERROR",
+    "PEAK_GRID",
     "SUPPORT",
 ]
 
 #: Columns per texel row at which the references are rendered (linear in x between them).
 COLUMNS = 9
+
+#: Texels per side of the grid over which :meth:`LocalReferences.map_peaks` looks for an
+#: unlit reference's peak.
+PEAK_GRID = 16
 
 #: Gains g_j outside this range mean the model does not describe tile j (a wrong chart file, a
 #: light path that is off): the caller falls back to the paper's references. The light fit's
@@ -107,29 +114,55 @@ def gain_errors(
     measured: NDArray[np.float64],
     saturated: NDArray[np.bool_],
     gains: NDArray[np.float64],
+    *,
+    relative: bool = True,
 ) -> NDArray[np.float64]:
     """Relative standard errors of the gains of :func:`reference_gains`: ``σ_j / (|g_j| ‖m_j‖)``.
 
     ``σ_j`` is the robust spread (1.4826 × the median absolute deviation) of the residual
     ``measured_j − g_j model_j`` over the unsaturated frames and ``‖m_j‖`` the norm of the model
     there: the least-squares slope's standard error for noise of spread ``σ_j``, over the gain.
+    ``relative=False``: the standard error itself, ``σ_j / ‖m_j‖`` (:func:`unlit_tiles`).
 
     Returns
     -------
-    ``(J,)`` float64; ``inf`` where the gain is not finite or 0, or the model is 0 at every
-    usable frame.
+    ``(J,)`` float64; ``inf`` where the model is 0 at every usable frame or the gain is not
+    finite (or, relative, 0).
     """
     ok = ~saturated & np.isfinite(measured)
     out = np.full(len(gains), np.inf)
     for j, g in enumerate(gains):
         m = model[j][ok[j]]
         norm = float(np.sqrt(np.sum(m * m)))
-        if not (np.isfinite(g) and g != 0 and norm > 0):
+        if not (np.isfinite(g) and norm > 0 and (g != 0 or not relative)):
             continue
         r = measured[j][ok[j]] - g * m
         sigma = 1.4826 * float(np.median(np.abs(r - np.median(r))))
-        out[j] = sigma / (abs(g) * norm)
+        out[j] = sigma / ((abs(g) if relative else 1.0) * norm)
     return out
+
+
+def unlit_tiles(
+    model: NDArray[np.float64],
+    measured: NDArray[np.float64],
+    saturated: NDArray[np.bool_],
+    gains: NDArray[np.float64],
+) -> NDArray[np.bool_]:
+    """The tiles whose model highlight the sweep never brings above the measurement's noise.
+
+    A tile is unlit when its gain's standard error (:func:`gain_errors` with
+    ``relative=False``, in units of the model's own scale, g = 1) exceeds
+    :data:`MAX_GAIN_ERROR`: the model itself predicts no measurable response, so a dark
+    reading is what the light path says, not a sign of a covered tile or wrong corners, and
+    the fitted gain is unconstrained. A covered tile differs: its model predicts a highlight
+    the reading lacks, so it is not unlit, and the calibration still refuses it if it reads
+    dark (:func:`pocketrefl.calibrate.calibrate.check_chart_signal`).
+
+    Returns
+    -------
+    ``(J,)`` bool.
+    """
+    return ~(gain_errors(model, measured, saturated, gains, relative=False) <= MAX_GAIN_ERROR)
 
 
 @dataclass(frozen=True)
@@ -154,6 +187,10 @@ class LocalReferences:
     support
         :data:`SUPPORT`: the fraction of its tile's peak under which a reference is left out
         at a texel (0: never).
+    unlit
+        ``(J,)`` bool or None: the tiles whose highlight the sweep never reaches
+        (:func:`unlit_tiles`). Their tile's peak is noise, so the support is taken against
+        their largest response over the map instead (:meth:`map_peaks`).
     """
 
     camera: object
@@ -163,6 +200,7 @@ class LocalReferences:
     chart: object
     columns: int = COLUMNS
     support: float = SUPPORT
+    unlit: NDArray[np.bool_] | None = None
 
     def __post_init__(self) -> None:
         J = self.light.brdf_params.shape[0]
@@ -172,9 +210,38 @@ class LocalReferences:
             )
         if not (isinstance(self.columns, int) and self.columns >= 2):
             raise InputError("columns must be an integer >= 2", field="columns", value=self.columns)
+        if self.unlit is not None and np.shape(self.unlit) != (J,):
+            raise InputError(f"unlit must be {J} flags", field="unlit", value=self.unlit)
 
     def _norms(self) -> NDArray[np.float64]:
         return np.array([float(np.sum(split(t.brdf).s)) for t in self.chart.specular])
+
+    def _render(self, pts: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``a (n, T)`` and ``B (n, J, T)`` at target points ``pts`` (mm, ``(n, 2)``)."""
+        from ..geometry import render_points
+
+        E, S = render_points(pts, self.camera.eye, self.light.ends, self.light.brdf_params)
+        EL = np.maximum(np.asarray(self.light.lambertian_irradiance, float), _EL_FLOOR)
+        scale = np.pi * self.gains / self._norms()
+        return E / EL[None, :], S.sum(axis=3) * scale[None, :, None] / EL[None, None, :]
+
+    @cached_property
+    def map_peaks(self) -> NDArray[np.float64]:
+        """``(J,)`` each reference's largest b_j(x, t) over a grid of :data:`PEAK_GRID` ²
+        texels spanning the map (its corners included), every frame."""
+        ry, rx = self.resolution
+        rows = np.unique(np.linspace(0, ry - 1, min(PEAK_GRID, ry)).round().astype(np.int64))
+        cols = np.unique(np.linspace(0, rx - 1, min(PEAK_GRID, rx)).round().astype(np.int64))
+        pts = self.camera.texel_points(self.resolution, rows, cols).reshape(-1, 2)
+        return self._render(pts)[1].max(axis=(0, 2))
+
+    def support_peaks(self) -> NDArray[np.float64]:
+        """``(J,)`` the peak each reference's support is measured against: its tile's (gain ×
+        model), or for an unlit tile its largest over the map (:meth:`map_peaks`)."""
+        peak = self.gains * np.max(self.light.tile_specular, axis=1)
+        if self.unlit is not None and np.any(self.unlit):
+            peak = np.where(self.unlit, self.map_peaks, peak)
+        return peak
 
     def rows(
         self, r0: int, r1: int, c0: int = 0, c1: int | None = None
@@ -188,8 +255,6 @@ class LocalReferences:
         B : (n, J, T) float64
             b_j(x) per texel; 0 for the references a texel does not see (:data:`SUPPORT`).
         """
-        from ..geometry import render_points
-
         ry, rx = self.resolution
         c1 = rx if c1 is None else c1
         if not (0 <= r0 < r1 <= ry and 0 <= c0 < c1 <= rx):
@@ -199,13 +264,9 @@ class LocalReferences:
         nodes = np.linspace(0.0, rx - 1.0, min(self.columns, rx))
         rows = np.arange(r0, r1)
         pts = self.camera.texel_points(self.resolution, rows, nodes).reshape(-1, 2)
-        E, S = render_points(pts, self.camera.eye, self.light.ends, self.light.brdf_params)
-        EL = np.maximum(np.asarray(self.light.lambertian_irradiance, float), _EL_FLOOR)
-        scale = np.pi * self.gains / self._norms()
-        nr, nn, T, J = len(rows), len(nodes), E.shape[1], S.shape[1]
-        a_n = (E / EL[None, :]).reshape(nr, nn, T)
-        B_n = (S.sum(axis=3) * scale[None, :, None] / EL[None, None, :]).reshape(nr, nn, J * T)
-        del S
+        a_n, B_n = self._render(pts)
+        nr, nn, J, T = len(rows), len(nodes), B_n.shape[1], B_n.shape[2]
+        a_n, B_n = a_n.reshape(nr, nn, T), B_n.reshape(nr, nn, J * T)
         # linear interpolation along x between the rendered columns
         cols = np.arange(c0, c1, dtype=np.float64)
         i = np.clip(np.searchsorted(nodes, cols, side="right") - 1, 0, nn - 2).astype(np.int64)
@@ -217,8 +278,7 @@ class LocalReferences:
         n = nr * len(cols)
         B = B.reshape(n, J, T)
         if self.support > 0:
-            peak = self.gains * np.max(self.light.tile_specular, axis=1)
-            B[B.max(axis=2) < self.support * peak[None, :]] = 0.0
+            B[B.max(axis=2) < self.support * self.support_peaks()[None, :]] = 0.0
         return a.reshape(n, T), B
 
 
