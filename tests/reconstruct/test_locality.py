@@ -233,8 +233,8 @@ def test_local_references_render_every_texel_with_all_columns(local_setup):
 def test_local_references_interpolate_linearly_between_columns(local_setup):
     chart, light, gains = local_setup
     res = (3, 9)
-    refs = LocalReferences(_Camera(), light, gains, res, chart, columns=3, support=0)  # 0, 4, 8
-    a, B = refs.rows(0, 3)
+    refs = LocalReferences(_Camera(), light, gains, res, chart, columns=3, support=0, tolerance=0)
+    a, B = refs.rows(0, 3)  # columns 0, 4, 8 only
     full = LocalReferences(_Camera(), light, gains, res, chart, columns=9, support=0)
     af, Bf = full.rows(0, 3)
     a, B, af, Bf = (x.reshape((3, 9) + x.shape[1:]) for x in (a, B, af, Bf))
@@ -247,6 +247,43 @@ def test_local_references_interpolate_linearly_between_columns(local_setup):
     aw, Bw = refs.rows(1, 3, 2, 7)
     np.testing.assert_array_equal(aw.reshape(2, 5, -1), a[1:3, 2:7])
     np.testing.assert_array_equal(Bw.reshape(2, 5, *B.shape[2:]), B[1:3, 2:7])
+
+
+def test_intervals_are_split_where_linear_interpolation_misses(local_setup):
+    """A tube 120 mm long over a 100 mm target: the sharp references' mirror points run off its
+    ends inside the map, where b_j(x) falls steeply in x. Three columns alone miss the directly
+    rendered responses by far more than the tolerance; split to it, the responses are within
+    it of the direct ones (the exact error of a split interval is about a quarter of its last
+    midpoint's miss), and the split renders fewer columns than the map has."""
+    import dataclasses
+
+    chart, light, gains = local_setup
+    c = light.ends.mean(axis=1)
+    short = dataclasses.replace(light, ends=np.stack([c - [60.0, 0, 0], c + [60.0, 0, 0]], 1))
+    res, tol = (2, 41), 0.01
+    direct = LocalReferences(_Camera(), short, gains, res, chart, columns=41, support=0)
+    a0, B0 = direct.rows(0, 2)
+    peak = np.maximum(B0.max(axis=(0, 2)), 1e-300)
+
+    def miss(refs):
+        a, B = refs.rows(0, 2)
+        return np.abs(a - a0).max() / a0.max(), (np.abs(B - B0).max(axis=(0, 2)) / peak).max()
+
+    def refs(tolerance):
+        return LocalReferences(_Camera(), short, gains, res, chart, 3, 0.0, tolerance=tolerance)
+
+    assert miss(refs(0.0))[1] > 10 * tol
+    split = refs(tol)
+    assert max(miss(split)) < tol
+    nodes, _, _ = split._columns(np.arange(2), 0, 41)
+    assert 3 < len(nodes) < 41 and np.all(np.diff(nodes) > 0)
+    np.testing.assert_array_equal(nodes, np.round(nodes))  # splits at texel columns
+    # a window splits only the intervals it needs, and stays within the tolerance
+    nodes_w, _, _ = split._columns(np.arange(2), 0, 5)
+    assert len(nodes_w) < len(nodes)
+    aw, Bw = split.rows(0, 2, 0, 5)
+    Bd = B0.reshape(2, 41, *B0.shape[1:])[:, :5].reshape(Bw.shape)
+    assert (np.abs(Bw - Bd).max(axis=(0, 2)) / peak).max() < tol
 
 
 def test_references_a_texel_does_not_see_are_left_out(local_setup):
@@ -331,6 +368,9 @@ def test_local_references_reject_bad_blocks_and_gains(local_setup):
         LocalReferences(_Camera(), light, gains[:3], (4, 4), chart)
     with pytest.raises(InputError, match="columns"):
         LocalReferences(_Camera(), light, gains, (4, 4), chart, columns=1)
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(InputError, match="tolerance"):
+            LocalReferences(_Camera(), light, gains, (4, 4), chart, tolerance=bad)
 
 
 def test_measured_tile_responses_equal_the_calibrated_tiles(tiny_capture_samples):

@@ -16,9 +16,11 @@ chart's known BRDFs, for the capture's own frames (so the texel needs no alignme
   towards the eye over the Lambertian tile's diffuse radiance, normalized as Eq. 13, times the
   gain g_j that matches the model of tile j to its measured b_j (:func:`reference_gains`).
 
-The line-light responses vary slowly along the tube (x) and fast across it (y): each texel row
-is rendered at a few columns and interpolated linearly in x between them (9 columns per row of
-a 128-texel map move the demo's figures by < 0.01 %, docs/research/locality/estimator).
+The line-light responses vary slowly along the tube (x) and fast across it (y): each block of
+texel rows is rendered at a few columns and interpolated linearly in x between them. Where the
+mirror points of a sharp reference run off the tube's end the responses fall steeply in x, and
+there the interval between two rendered columns is split until linear interpolation misses its
+midpoint by less than :data:`TOLERANCE` (:meth:`LocalReferences.rows`).
 """
 
 from __future__ import annotations
@@ -42,14 +44,26 @@ __all__ = [
     "leave_out_unobserved",
     "specular_fractions",
     "COLUMNS",
+    "TOLERANCE",
     "GAIN_RANGE",
     "MAX_GAIN_ERROR",
     "PEAK_GRID",
     "SUPPORT",
 ]
 
-#: Columns per texel row at which the references are rendered (linear in x between them).
-COLUMNS = 9
+#: Columns per texel row at which the references are rendered first (linear in x between them,
+#: intervals split where :data:`TOLERANCE` asks).
+COLUMNS = 5
+
+#: An interval between two rendered columns is split at its middle column while linear
+#: interpolation misses the response there by more than this fraction of its peak (a(x): its
+#: largest over the block; b_j(x): its tile's peak or its largest over the block, whichever is
+#: greater); 0 renders :data:`COLUMNS` columns only. Measured on the main validation capture at
+#: -1 EV (1280 x 720 x 900, 128² map; ``docs/research/onchart/REPORT.md``): 9 columns alone miss
+#: the directly rendered b_j(x) by up to 14 % of its peak (p95 1.9 %) on the target's left edge,
+#: where the sharp references' mirror points run off the tube's end; 5 columns split to 0.01
+#: miss by 0.33 % at most (p95 0.17 %) with 23 columns per row, 2.6 x the renders of 9.
+TOLERANCE = 0.01
 
 #: Texels per side of the grid over which :meth:`LocalReferences.map_peaks` looks for an
 #: unlit reference's peak.
@@ -183,7 +197,11 @@ class LocalReferences:
     chart
         The chart (its specular tiles' Σ_c s_j,c normalize b_j as Eq. 13).
     columns
-        Columns rendered per texel row (:data:`COLUMNS`); at least 2, at most R_x.
+        Columns rendered first per texel row (:data:`COLUMNS`); at least 2, at most R_x.
+    tolerance
+        :data:`TOLERANCE`: split an interval between rendered columns while linear
+        interpolation misses its middle column by more than this fraction of the response's
+        peak (0: never, the columns alone).
     support
         :data:`SUPPORT`: the fraction of its tile's peak under which a reference is left out
         at a texel (0: never).
@@ -201,6 +219,7 @@ class LocalReferences:
     columns: int = COLUMNS
     support: float = SUPPORT
     unlit: NDArray[np.bool_] | None = None
+    tolerance: float = TOLERANCE
 
     def __post_init__(self) -> None:
         J = self.light.brdf_params.shape[0]
@@ -210,6 +229,12 @@ class LocalReferences:
             )
         if not (isinstance(self.columns, int) and self.columns >= 2):
             raise InputError("columns must be an integer >= 2", field="columns", value=self.columns)
+        if not (np.isfinite(self.tolerance) and self.tolerance >= 0):
+            raise InputError(
+                "tolerance must be a number >= 0 (0: no split)",
+                field="tolerance",
+                value=self.tolerance,
+            )
         if self.unlit is not None and np.shape(self.unlit) != (J,):
             raise InputError(f"unlit must be {J} flags", field="unlit", value=self.unlit)
 
@@ -243,6 +268,65 @@ class LocalReferences:
             peak = np.where(self.unlit, self.map_peaks, peak)
         return peak
 
+    def _render_columns(self, rows: NDArray, cols: NDArray) -> tuple[NDArray, NDArray]:
+        """``a (nr, nc, T)`` and ``B (nr, nc, J, T)`` at the texels ``rows`` x ``cols``."""
+        pts = self.camera.texel_points(self.resolution, rows, np.asarray(cols, float))
+        a, B = self._render(pts.reshape(-1, 2))
+        nr, nc = len(rows), len(cols)
+        return a.reshape(nr, nc, -1), B.reshape(nr, nc, *B.shape[1:])
+
+    def _columns(self, rows: NDArray, c0: int, c1: int) -> tuple[NDArray, NDArray, NDArray]:
+        """The rendered columns of a block of rows (sorted) and their ``a``, ``B``.
+
+        :data:`COLUMNS` columns first; then every interval holding a column of ``[c0, c1)``
+        strictly inside is split at its middle column while interpolating its ends misses
+        that column's responses by more than ``tolerance`` x their peak (any row, frame or
+        reference of the block).
+        """
+        rx = self.resolution[1]
+        cols = list(np.linspace(0.0, rx - 1.0, min(self.columns, rx)))
+        a0, B0 = self._render_columns(rows, cols)
+        a_n, B_n = list(a0.swapaxes(0, 1)), list(B0.swapaxes(0, 1))
+        if self.tolerance <= 0:
+            return np.asarray(cols), a0, B0
+        # peaks: a's over the block, b_j's over the block or its support peak, if greater
+        pa = max(float(a0.max()), _EL_FLOOR)
+        pb = np.maximum(np.maximum(B0.max(axis=(0, 1, 3)), self.support_peaks()), _EL_FLOOR)
+
+        def inside(lo: int, hi: int) -> float | None:
+            """The column nearest the middle of (cols[lo], cols[hi]) strictly inside it and in
+            the window, or None."""
+            x0, x1 = cols[lo], cols[hi]
+            first, last = max(np.floor(x0) + 1, c0), min(np.ceil(x1) - 1, c1 - 1)
+            if first > last:
+                return None
+            return float(min(max(np.round(0.5 * (x0 + x1)), first), last))
+
+        todo = [(i, i + 1) for i in range(len(cols) - 1)]
+        while todo:
+            todo = [(lo, hi, m) for lo, hi in todo if (m := inside(lo, hi)) is not None]
+            if not todo:
+                break
+            am, Bm = self._render_columns(rows, [m for _, _, m in todo])
+            split_next = []
+            for k, (lo, hi, m) in enumerate(todo):
+                w = (m - cols[lo]) / (cols[hi] - cols[lo])
+                miss_a = np.abs(am[:, k] - (1 - w) * a_n[lo] - w * a_n[hi]).max() / pa
+                miss_b = np.abs(Bm[:, k] - (1 - w) * B_n[lo] - w * B_n[hi]).max(axis=(0, 2)) / pb
+                mid = len(cols)
+                cols.append(m)
+                a_n.append(am[:, k])
+                B_n.append(Bm[:, k])
+                if max(miss_a, float(miss_b.max())) > self.tolerance:
+                    split_next += [(lo, mid), (mid, hi)]
+            todo = split_next
+        order = np.argsort(cols)
+        return (
+            np.asarray(cols)[order],
+            np.stack(a_n, axis=1)[:, order],
+            np.stack(B_n, axis=1)[:, order],
+        )
+
     def rows(
         self, r0: int, r1: int, c0: int = 0, c1: int | None = None
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -261,11 +345,9 @@ class LocalReferences:
             raise InputError(
                 f"texel block outside the {ry} x {rx} map", field="rows", value=(r0, r1, c0, c1)
             )
-        nodes = np.linspace(0.0, rx - 1.0, min(self.columns, rx))
         rows = np.arange(r0, r1)
-        pts = self.camera.texel_points(self.resolution, rows, nodes).reshape(-1, 2)
-        a_n, B_n = self._render(pts)
-        nr, nn, J, T = len(rows), len(nodes), B_n.shape[1], B_n.shape[2]
+        nodes, a_n, B_n = self._columns(rows, c0, c1)
+        nr, nn, J, T = len(rows), len(nodes), B_n.shape[2], B_n.shape[3]
         a_n, B_n = a_n.reshape(nr, nn, T), B_n.reshape(nr, nn, J * T)
         # linear interpolation along x between the rendered columns
         cols = np.arange(c0, c1, dtype=np.float64)
