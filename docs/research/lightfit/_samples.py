@@ -54,12 +54,11 @@ def run_recording_solve(cap, res):
     return r, saved, R, R_sat
 
 
-def solve_texels(rf, texels, R, R_sat, res, nb, n_specular, solve, exact=False):
-    """The texels' references from ``rf`` (:class:`~pocketrefl.reconstruct.locality.
-    LocalReferences`), solved by ``solve`` (``solve_pixels_local``, ``clipped="bound"``) against
-    their sequences ``R[texels]``; returns ``(x, sr)``, ``x`` ``(n, 3, 1 + n_specular)`` the
-    diffuse then each chart lobe's weight, ``sr`` the solver's result. ``exact``: the
-    references rendered at each texel itself (no interpolation between columns)."""
+def texel_references(rf, texels, R, R_sat, res, n_specular, exact=False):
+    """The texels' a ``(n, T)`` and B ``(n, J, T)`` from ``rf`` (:class:`~pocketrefl.reconstruct.
+    locality.LocalReferences`), the references a texel does not observe left out as the
+    pipeline's bounded solve leaves them out (``pipeline._solve_local``: clipped frames read).
+    ``exact``: rendered at each texel itself (no interpolation between columns)."""
     a = np.empty((len(texels), R.shape[1]))
     B = np.empty((len(texels), n_specular, R.shape[1]))
     for i, p in enumerate(texels):
@@ -72,9 +71,17 @@ def solve_texels(rf, texels, R, R_sat, res, nb, n_specular, solve, exact=False):
         else:
             ai, Bi = rf.rows(rr, rr + 1, cc, cc + 1)
         a[i], B[i] = ai[0], Bi[0]
-    # as the pipeline's bounded solve: the clipped frames are read (pipeline._solve_local)
     read = ~R_sat[texels] | S.bounded_components(R[texels], R_sat[texels])
     L.leave_out_unobserved(B, read, rf.support)
+    return a, B
+
+
+def solve_texels(rf, texels, R, R_sat, res, nb, n_specular, solve, exact=False):
+    """The texels' references (:func:`texel_references`) solved by ``solve``
+    (``solve_pixels_local``, ``clipped="bound"``) against their sequences ``R[texels]``;
+    returns ``(x, sr)``, ``x`` ``(n, 3, 1 + n_specular)`` the diffuse then each chart lobe's
+    weight, ``sr`` the solver's result."""
+    a, B = texel_references(rf, texels, R, R_sat, res, n_specular, exact)
     sr = solve(a, B, R[texels], R_sat=R_sat[texels], neighbourhoods=nb, clipped="bound")
     x = np.zeros((len(texels), 3, n_specular + 1))
     x[:, :, 0] = sr.diffuse

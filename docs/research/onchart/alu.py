@@ -13,34 +13,23 @@ ones, as the solve had them).
 """
 import pickle
 import sys
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import nnls
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "lightfit"))
-from _samples import solve_texels, texels_of  # noqa: E402
+from _samples import solve_texels, texel_references, texels_of  # noqa: E402
 
 import pocketrefl.reconstruct.solve as S  # noqa: E402
 from pocketrefl.brdf import get_material  # noqa: E402
 from pocketrefl.brdf.split import split  # noqa: E402
-from pocketrefl.reconstruct import locality as L  # noqa: E402
 
 D = pickle.load(open(sys.argv[1], "rb"))
 refs, R, Rsat, nb, res, picks, brdfs = (D[k] for k in "refs R Rsat nb res picks brdfs".split())
 names = [t.name for t in refs.chart.specular]
 J = len(names)
-
-
-def local_refs(tx):
-    a = np.empty((len(tx), R.shape[1]))
-    B = np.empty((len(tx), J, R.shape[1]))
-    for i, p in enumerate(tx):
-        rr, cc = divmod(int(p), res)
-        ai, Bi = refs.rows(rr, rr + 1, cc, cc + 1)
-        a[i], B[i] = ai[0], Bi[0]
-    L.leave_out_unobserved(B, ~Rsat[tx] | S.bounded_components(R[tx], Rsat[tx]), refs.support)
-    return a, B
 
 
 def resid(a, B, r, ok, x):
@@ -51,7 +40,7 @@ def resid(a, B, r, ok, x):
 for name in sys.argv[2:]:
     tx, pos, rows = texels_of(picks, name)
     x_fit, sr = solve_texels(refs, tx, R, Rsat, res, nb, J, S.solve_pixels_local)
-    a, B = local_refs(tx)
+    a, B = texel_references(refs, tx, R, Rsat, res, J)
     sp = split(get_material(name).brdf())
     own = names.index(name) if name in names else None
     x_true = np.zeros_like(x_fit)
@@ -60,8 +49,8 @@ for name in sys.argv[2:]:
         x_true[:, :, 1 + own] = sp.s
     x_ls = np.zeros_like(x_fit)
     x_rc = np.zeros_like(x_fit)
-    out = {k: [] for k in ("fit", "true", "ls2", "rcol")}
-    rs = {k: [] for k in out}
+    xs = {"fit": x_fit, "true": x_true, "ls2": x_ls, "rcol": x_rc}
+    rs = {k: [] for k in xs}
     inn, lw = [], []
     for i, p in enumerate(tx):
         ok = ~Rsat[p]
@@ -78,22 +67,19 @@ for name in sys.argv[2:]:
         for c in range(3):
             w, _ = nnls(np.stack([a[i][ok], shape[ok]], 1), r[ok, c])
             x_rc[i, c, 0], x_rc[i, c, 1:] = w[0], w[1] * wl
-        for k, x in (("fit", x_fit), ("true", x_true), ("ls2", x_ls), ("rcol", x_rc)):
+        for k, x in xs.items():
             rs[k].append(resid(a[i], B[i], r, ok, x[i]))
         mem = list(sr.members[i])
         inn.append(own in mem)
         lw.append(dict((names[m], round(float(w), 3)) for m, w in zip(mem, sr.lobe_weights[i])
                        if m >= 0 and w > 0.01))
-    for k, x in (("fit", x_fit), ("true", x_true), ("ls2", x_ls), ("rcol", x_rc)):
-        e = [brdfs[name] and met.errors(brdfs[name], x[pos[p]][None])[0] for p, met in rows]
-        out[k] = 100 * float(np.mean(e))
+    out = {k: 100 * float(np.mean([met.errors(brdfs[name], x[pos[p]][None])[0]
+                                   for p, met in rows])) for k, x in xs.items()}
     print(f"{name}: {len(tx)} texels, own reference {'on' if own is not None else 'off'} the chart,"
           f" in the chosen neighbourhood for {np.mean(inn):.0%}")
-    for k in out:
-        xs = {"fit": x_fit, "true": x_true, "ls2": x_ls, "rcol": x_rc}[k]
+    for k, x in xs.items():
         print(f"  {k:4s} observed {out[k]:6.2f} %  residual {np.median(rs[k]):.4g} (median)"
-              f"  d {np.round(xs[:, :, 0].mean(0), 4)}  s {np.round(xs[:, :, 1:].sum(2).mean(0), 4)}")
-    from collections import Counter
+              f"  d {np.round(x[:, :, 0].mean(0), 4)}  s {np.round(x[:, :, 1:].sum(2).mean(0), 4)}")
     c = Counter()
     for d in lw:
         for n, w in d.items():

@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from .._shared.errors import InputError
 from ..brdf.split import split
 from ..geometry import light as _light
+from ..svbrdf.svbrdf import lobe_norms
 from . import _kernels
 
 __all__ = [
@@ -238,8 +239,10 @@ class LocalReferences:
         if self.unlit is not None and np.shape(self.unlit) != (J,):
             raise InputError(f"unlit must be {J} flags", field="unlit", value=self.unlit)
 
+    @cached_property
     def _norms(self) -> NDArray[np.float64]:
-        return np.array([float(np.sum(split(t.brdf).s)) for t in self.chart.specular])
+        """Σ_c s_j,c of each reference (Eq. 13's normalization), once per instance."""
+        return lobe_norms(self.chart)
 
     def _render(self, pts: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``a (n, T)`` and ``B (n, J, T)`` at target points ``pts`` (mm, ``(n, 2)``)."""
@@ -247,7 +250,7 @@ class LocalReferences:
 
         E, S = render_points(pts, self.camera.eye, self.light.ends, self.light.brdf_params)
         EL = np.maximum(np.asarray(self.light.lambertian_irradiance, float), _EL_FLOOR)
-        scale = np.pi * self.gains / self._norms()
+        scale = np.pi * self.gains / self._norms
         return E / EL[None, :], S.sum(axis=3) * scale[None, :, None] / EL[None, None, :]
 
     @cached_property
@@ -286,9 +289,9 @@ class LocalReferences:
         rx = self.resolution[1]
         cols = list(np.linspace(0.0, rx - 1.0, min(self.columns, rx)))
         a0, B0 = self._render_columns(rows, cols)
-        a_n, B_n = list(a0.swapaxes(0, 1)), list(B0.swapaxes(0, 1))
         if self.tolerance <= 0:
             return np.asarray(cols), a0, B0
+        a_n, B_n = list(a0.swapaxes(0, 1)), list(B0.swapaxes(0, 1))
         # peaks: a's over the block, b_j's over the block or its support peak, if greater
         pa = max(float(a0.max()), _EL_FLOOR)
         pb = np.maximum(np.maximum(B0.max(axis=(0, 1, 3)), self.support_peaks()), _EL_FLOOR)
