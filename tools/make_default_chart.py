@@ -8,7 +8,9 @@ paper's kNN-graph geodesic, ``pocketrefl chart design``'s default, picks 21 of t
 12 farthest-point picks, then maximum-error picks up to 23 specular references, then one
 replacement (design step 5: the more redundant of the two closest references, pink-fabric2 beside
 green-fabric, gives its tile to the worst-reconstructed material once the near-mirror
-dielectrics, mean s >= 0.004, may enter: green-plastic); the layout and the ArUco markers of
+dielectrics, mean s >= 0.004, may enter: green-plastic), then one swap judged over the (light,
+view) pairs the simulator's default capture observes (design step 6: specular-black-phenolic, a
+second near mirror, takes ss440's tile); the layout and the ArUco markers of
 :mod:`pocketrefl.chart.layout`. Deterministic: running it rewrites the
 committed file unchanged.
 
@@ -38,7 +40,8 @@ def main() -> None:
     chart, report = design_chart(load_database(measured=True), name="default-24", **SETTINGS)
     chart["design"]["method"] = (
         "Ren et al. 2011 §3 with direct Eq. 4 distances (graph_k null): farthest points, "
-        "then max reconstruction error, 23 picks, then 1 replacement of a redundant pick "
+        "then max reconstruction error, 23 picks, then 1 replacement of a redundant pick, "
+        "then 1 swap judged over the default capture's observed pairs "
         "(tools/make_default_chart.py)"
     )
     save_chart(chart_from_dict(chart), args.out)

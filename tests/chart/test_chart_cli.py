@@ -48,15 +48,16 @@ def test_errors_are_one_line_and_exit_2(tmp_path):
 
 
 def test_design_cli_rebuilds_the_default_charts_references(tmp_path):
-    """The default chart's settings as flags, design step 5 included (``--replace``): the same
-    23 references in the same tiles as the shipped file."""
+    """The default chart's settings as flags, design steps 5 and 6 included (``--replace``,
+    ``--capture-swaps``): the same 23 references in the same tiles as the shipped file."""
     out = tmp_path / "d.json"
     r = CliRunner().invoke(
         main,
         ["chart", "design", "--measured", "--threshold", "0", "--max-tiles", "23",
          "--graph-k", "0", "--farthest", "12", "--resolution", "coarse",
          "--min-specular", "0.008", "--min-specular-ratio", "0.05",
-         "--replace", "1", "--replace-min-specular", "0.004", "-o", str(out), "--no-progress"],
+         "--replace", "1", "--replace-min-specular", "0.004", "--capture-swaps", "1",
+         "-o", str(out), "--no-progress"],
     )  # fmt: skip
     assert r.exit_code == 0, r.output
     got, shipped = load_chart(out), load_chart()
@@ -65,3 +66,6 @@ def test_design_cli_rebuilds_the_default_charts_references(tmp_path):
     ]
     report = json.loads((tmp_path / "d.design.json").read_text())
     assert [m["name"] for m in report["materials"] if m["phase"] == "replace"] == ["green-plastic"]
+    swapped = [m for m in report["materials"] if m["phase"] == "capture-swap"]
+    assert [m["name"] for m in swapped] == ["specular-black-phenolic"]
+    assert all(0 <= m["capture_error"] < 1 for m in report["materials"])

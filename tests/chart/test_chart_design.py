@@ -15,6 +15,7 @@ from pocketrefl import InputError
 from pocketrefl.brdf import from_descriptor, load_database, lobe_distance, save_merl, split
 from pocketrefl.chart import chart_from_dict
 from pocketrefl.chart.design import (
+    capture_pairs,
     design_chart,
     distances_from_gram,
     geodesic_distances,
@@ -24,6 +25,7 @@ from pocketrefl.chart.design import (
     reconstruction_errors,
     replace_redundant,
     select_representatives,
+    swap_in_capture,
 )
 
 
@@ -166,18 +168,23 @@ def test_gram_distances_are_eq4():
     assert D[0, 0] == 0.0
 
 
+def _naive_errors(V, pk, k):
+    """Every member's error by scipy's NNLS over its k nearest picks (a loop)."""
+    out = np.zeros(len(V))
+    for m in range(len(V)):
+        if m in pk:
+            continue
+        near = sorted(pk, key=lambda j: (np.linalg.norm(V[m] - V[j]), pk.index(j)))[:k]
+        res = nnls(V[near].T, V[m])[1]
+        out[m] = res / np.linalg.norm(V[m])
+    return out
+
+
 def _naive_replace(V, picks, k):
     """Step 5 by brute force on the vectors: scipy's NNLS errors, the closest pair by a loop."""
 
     def errs(pk):
-        out = np.zeros(len(V))
-        for m in range(len(V)):
-            if m in pk:
-                continue
-            near = sorted(pk, key=lambda j: (np.linalg.norm(V[m] - V[j]), pk.index(j)))[:k]
-            res = nnls(V[near].T, V[m])[1]
-            out[m] = res / np.linalg.norm(V[m])
-        return out
+        return _naive_errors(V, pk, k)
 
     best = None
     for i in range(len(picks)):
@@ -217,6 +224,105 @@ def test_replace_redundant_stops_when_nothing_improves():
     assert got == [0, 1] and swaps == []
     with pytest.raises(InputError, match="distinct indices"):
         replace_redundant(V @ V.T, [0, 0], k=2)
+
+
+def _naive_swap(V, picks, candidates, k):
+    """Step 6's one round by brute force: every (slot, candidate), scipy's NNLS errors."""
+    e0 = _naive_errors(V, picks, k)
+    best = None
+    for slot in range(len(picks)):
+        for c in sorted(candidates):
+            if c in picks:
+                continue
+            trial = picks[:slot] + [c] + picks[slot + 1 :]
+            e = _naive_errors(V, trial, k)
+            if best is None or e.mean() < best[0]:
+                best = (e.mean(), trial, e)
+    return best[1] if best[2].max() < e0.max() else list(picks)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 4))
+def test_swap_in_capture_matches_the_naive_reference(seed, k):
+    V = _vectors(seed, 12)
+    picks, candidates = [0, 3, 5, 8], [1, 2, 9, 10, 11]
+    got, swaps = swap_in_capture(V @ V.T, picks, candidates, k=k, rounds=1)
+    assert got == _naive_swap(V, picks, candidates, k)
+    if swaps:  # in place, and the mean and the largest error both fell
+        out, new, mean0, mean1, max0, max1 = swaps[0]
+        assert got.index(new) == picks.index(out) and new in candidates
+        assert mean1 < mean0 and max1 < max0
+        assert mean1 == pytest.approx(_naive_errors(V, got, k).mean(), rel=1e-6, abs=1e-9)
+
+
+def test_swap_in_capture_stops_when_the_largest_error_cannot_fall():
+    # exact mixtures of two picks: every error is zero already
+    V = np.array([[1.0, 0, 0], [0, 1.0, 0], [1, 1, 0], [2, 1, 0], [1, 3, 0]])
+    got, swaps = swap_in_capture(V @ V.T, [0, 1], [2, 3, 4], k=2, rounds=3)
+    assert got == [0, 1] and swaps == []
+    with pytest.raises(InputError, match="distinct indices"):
+        swap_in_capture(V @ V.T, [0, 0], [2], k=2)
+    with pytest.raises(InputError, match="candidates"):
+        swap_in_capture(V @ V.T, [0, 1], [7], k=2)
+
+
+def test_capture_pairs_are_the_default_capture_geometry():
+    # one cell: the target's centre, the world origin (the simulator centres the target on
+    # it); the view is towards the default camera at (x_c, 400, 500) mm, x_c the centre of
+    # the target + gap + chart group, (gap + chart width) / 2 (simulate.scene.Scene.x_center)
+    from pocketrefl.simulate.light import hand_path
+
+    wi, wo = capture_pairs((85.0, 75.0), points=1, frames=20, samples=3)
+    assert wi.shape == wo.shape == (20 * 3, 3)
+    xc = (10.0 + 85.0) / 2
+    eye = np.array([xc, 400.0, 500.0])
+    np.testing.assert_allclose(wo, np.broadcast_to(eye / np.linalg.norm(eye), wo.shape))
+    # the light: the default sweep's tube, 3 points per lit frame at 1/6, 1/2, 5/6 of it
+    path = hand_path(20, x_center=xc)
+    ends = path.endpoints()[path.on]
+    mid = 0.5 * (ends[:, 0] + ends[:, 1])
+    np.testing.assert_allclose(wi[1::3], mid / np.linalg.norm(mid, axis=1, keepdims=True))
+    np.testing.assert_allclose(np.linalg.norm(wi, axis=1), 1.0)
+    assert np.all(wi[:, 2] > 0)
+    wi, wo = capture_pairs((85.0, 75.0), points=2, frames=5, samples=2)
+    assert wi.shape == (4 * 5 * 2, 3) and len({tuple(v) for v in wo.round(9)}) == 4
+    with pytest.raises(InputError, match="points"):
+        capture_pairs((85.0, 75.0), points=0)
+
+
+def test_lobe_gram_over_given_directions_is_the_weighted_sum():
+    # g_mn = sum_p cos^2(theta_i) b_m b_n / sum_p cos^2(theta_i), written out
+    rng = np.random.default_rng(3)
+    wi = rng.normal(size=(50, 3))
+    wi[:, 2] = np.abs(wi[:, 2])
+    wi /= np.linalg.norm(wi, axis=1, keepdims=True)
+    wo = np.broadcast_to([0.0, 0.6, 0.8], wi.shape)
+    lobes = [split(m.brdf()).lobe for m in load_database(category="metal")[:3]]
+    g = lobe_gram(lobes, directions=(wi, wo))
+    b = np.array([lb(wi, wo) for lb in lobes])
+    c2 = wi[:, 2] ** 2
+    np.testing.assert_allclose(g, (b * c2) @ b.T / c2.sum(), rtol=1e-12)
+    with pytest.raises(InputError, match="directions"):
+        lobe_gram(lobes, directions=(wi, wo[:3]))
+
+
+def test_the_default_chart_takes_a_second_near_mirror_in_capture_space():
+    # design step 6 of the shipped chart: over the pairs the default capture observes, the
+    # near-mirror dielectrics were the worst-reconstructed (black-obsidian and
+    # red-specular-plastic 22 %); one swap, the best of every (tile, pool member) pair,
+    # puts specular-black-phenolic (Beckmann m = 0.0083) where ss440 was (among chrome,
+    # chrome-steel and tungsten-carbide); a second round finds no swap that lowers the
+    # largest error (black-fabric's, 8 %: not a tile candidate)
+    from pocketrefl.chart import load_chart
+    from pocketrefl.chart.default import default_chart_path
+
+    design = json.loads(default_chart_path().read_text())["design"]
+    (sw,) = design["capture_swapped"]
+    assert (sw["out"], sw["in"]) == ("ss440", "specular-black-phenolic")
+    assert sw["max_error_after"] < 0.5 * sw["max_error_before"]
+    assert sw["mean_error_after"] < sw["mean_error_before"]
+    chart = load_chart()
+    assert "specular-black-phenolic" in chart.names and "ss440" not in chart.names
 
 
 def test_the_default_chart_takes_a_near_mirror_dielectric():

@@ -53,6 +53,29 @@ def test_plan_parts_and_errors():
         plan(False, ["mian"])
 
 
+def test_plan_keeps_only_the_variants_asked_for(tmp_path):
+    full = plan(False, ["main", "ablations", "locality"])
+    kept = plan(False, ["main", "ablations", "locality"], ["paper", "local+bound"])
+    assert [c.name for c in kept] == [c.name for c in full]
+    assert all(c.variants == ["paper", "local+bound"] for c in kept)
+    # in each case's own order; a case left with none is dropped
+    assert [c.variants for c in plan(False, ["main", "ablations"], ["local", "no DTW"])] == [
+        ["no DTW", "local"]
+    ]
+    assert plan(False, ["main"], ["local+bound"]) == []
+    with pytest.raises(InputError, match="unknown validation variant 'locale'"):
+        plan(False, ["main"], ["locale"])
+    from click.testing import CliRunner
+
+    from pocketrefl.cli import main
+
+    out = tmp_path / "val"
+    args = ["validate", "-o", str(out), "--parts", "main", "--variants", "x", "--no-progress"]
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code != 0 and "unknown validation variant 'x'" in r.output
+    assert not out.exists()  # nothing made before the plan is checked
+
+
 def test_summarize_average_worst_and_groups():
     per = {
         "a": {

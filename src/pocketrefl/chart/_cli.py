@@ -91,6 +91,15 @@ def chart() -> None:
     default=None,
     help="The swaps' newcomers need this mean specular albedo [default: --min-specular].",
 )
+@click.option(
+    "--capture-swaps",
+    type=int,
+    default=0,
+    show_default=True,
+    help="Then make up to this many swaps judged over the (light, view) pairs the default "
+    "capture observes: each the one that lowers the mean error most, while it lowers the "
+    "largest (newcomers as --replace's).",
+)
 @click.option("--name", default=None, help="The chart's name [default: the file's stem].")
 @click.option(
     "--window",
@@ -122,6 +131,7 @@ def design(
     min_specular_ratio,
     replace,
     replace_min_specular,
+    capture_swaps,
     name,
     window,
     out,
@@ -147,6 +157,7 @@ def design(
         min_ratio=min_specular_ratio,
         replace=replace,
         replace_min_specular=replace_min_specular,
+        capture_swaps=capture_swaps,
         name=name or out.stem,
         window_mm=window,
         base=out.parent,

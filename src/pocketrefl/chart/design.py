@@ -10,7 +10,12 @@ member is reconstructed well by local linear embedding over Y:
    member's error is under ``threshold`` (or ``max_picks`` is reached);
 5. optionally (:func:`replace_redundant`, ``design_chart(replace=...)``), a fixed number of
    tiles: the most redundant pick (one of the two closest picks) gives its place to the member
-   of a wider pool with the greatest error, while that lowers the pool's largest error.
+   of a wider pool with the greatest error, while that lowers the pool's largest error;
+6. optionally (:func:`swap_in_capture`, ``design_chart(capture_swaps=...)``), swaps judged in
+   the capture's own terms: the errors over the (light, view) pairs the simulator's default
+   capture observes (:func:`capture_pairs`) instead of the whole hemisphere; each round makes
+   the one swap of a pick for a pool member that lowers the mean error most, while it lowers
+   the largest error.
 
 The reconstruction error of member m (the local linear model of Eq. 3, as the reconstruction
 solves it, Eq. 14): its K nearest picks F(m) under E, non-negative weights u by Lawson–Hanson,
@@ -59,6 +64,8 @@ __all__ = [
     "reconstruction_errors",
     "select_representatives",
     "replace_redundant",
+    "capture_pairs",
+    "swap_in_capture",
     "read_members",
     "design_chart",
     "THRESHOLDS",
@@ -115,7 +122,13 @@ class Design:
         return None
 
 
-def lobe_gram(lobes: Sequence[Any], *, resolution: Any = "default", progress: bool = False):
+def lobe_gram(
+    lobes: Sequence[Any],
+    *,
+    resolution: Any = "default",
+    directions: tuple[ArrayLike, ArrayLike] | None = None,
+    progress: bool = False,
+):
     """Gram matrix of lobes under the Eq. 4 inner product.
 
     Parameters
@@ -124,6 +137,9 @@ def lobe_gram(lobes: Sequence[Any], *, resolution: Any = "default", progress: bo
         N callables b(wi (P, 3), wo (P, 3)) -> (P,) in 1/sr (e.g. ``split(brdf).lobe``).
     resolution
         Pair quadrature of :func:`pocketrefl.brdf.metrics.quadrature`.
+    directions
+        (wi, wo), (P, 3) unit vectors: these pairs instead of the quadrature, each of weight
+        w_p = 1 (e.g. :func:`capture_pairs`: the inner product over what a capture observes).
     progress
         Show a progress bar over the lobes.
 
@@ -133,14 +149,24 @@ def lobe_gram(lobes: Sequence[Any], *, resolution: Any = "default", progress: bo
         g_mn = Σ_p w_p (n·i_p)² b_m b_n / Σ_p w_p (n·i_p)², so that
         E(b_m, b_n)² = g_mm + g_nn − 2 g_mn.
     """
-    q = quadrature(resolution)
-    wc = q.weights * q.wi[:, 2] ** 2
+    if directions is None:
+        q = quadrature(resolution)
+        wi, wo, wq = q.wi, q.wo, q.weights
+    else:
+        wi, wo = (np.asarray(v, dtype=np.float64).reshape(-1, 3) for v in directions)
+        if wi.shape != wo.shape or not len(wi):
+            raise InputError(
+                f"directions must be two (P, 3) arrays of one shape, got {wi.shape}, {wo.shape}",
+                field="directions",
+            )
+        wq = np.ones(len(wi))
+    wc = wq * np.clip(wi[:, 2], 0.0, None) ** 2
     w = np.sqrt(wc / np.sum(wc))
     rows = np.empty((len(lobes), len(w)))
     with progress_bar(progress) as bar:
         task = bar.add_task("lobes on the Eq. 4 quadrature", total=len(lobes))
         for m, b in enumerate(lobes):
-            v = np.asarray(b(q.wi, q.wo), dtype=np.float64).reshape(-1)
+            v = np.asarray(b(wi, wo), dtype=np.float64).reshape(-1)
             if v.shape != w.shape or not np.all(np.isfinite(v)):
                 raise InputError(
                     f"lobe {m} gave {v.shape} values or non-finite ones on the quadrature",
@@ -324,6 +350,13 @@ def select_representatives(
     )
 
 
+def _distinct_picks(picks: Sequence[int], n: int) -> list[int]:
+    out = [int(p) for p in picks]
+    if len(set(out)) != len(out) or not all(0 <= p < n for p in out):
+        raise InputError("picks must be distinct indices into gram", field="picks", value=out)
+    return out
+
+
 def replace_redundant(
     gram: ArrayLike, picks: Sequence[int], *, k: int = 8, rounds: int = 1
 ) -> tuple[list[int], list[tuple[int, int, float, float]]]:
@@ -355,9 +388,7 @@ def replace_redundant(
     """
     g = np.asarray(gram, dtype=np.float64)
     D = distances_from_gram(g)
-    picks = [int(p) for p in picks]
-    if len(set(picks)) != len(picks) or not all(0 <= p < len(g) for p in picks):
-        raise InputError("picks must be distinct indices into gram", field="picks", value=picks)
+    picks = _distinct_picks(picks, len(g))
     errors = reconstruction_errors(g, picks, k=k, D=D)
     swaps: list[tuple[int, int, float, float]] = []
     for _ in range(int(rounds)):
@@ -381,6 +412,122 @@ def replace_redundant(
     return picks, swaps
 
 
+def capture_pairs(
+    chart_size_mm: Sequence[float],
+    *,
+    target_mm: Sequence[float] = (100.0, 100.0),
+    points: int = 5,
+    frames: int = 300,
+    samples: int = 9,
+    seed: int = 0,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The (light, view) pairs the simulator's default capture observes on a target.
+
+    The default scene (docs/conventions.md): a ``target_mm`` target beside a chart of
+    ``chart_size_mm`` (:data:`~pocketrefl.simulate.scene.DEFAULT_GAP_MM` between them), the
+    default camera (:data:`~pocketrefl.simulate.camera.DEFAULT_EYE_MM` from the group's
+    centre), the default hand-carried sweep (:func:`~pocketrefl.simulate.light.hand_path`,
+    ``frames`` lit frames, seeded with ``seed``). At the centres of ``points`` × ``points``
+    cells of the target, each lit frame contributes ``samples`` directions towards evenly
+    spaced points of the tube with the view towards the camera, as the validation's observed
+    pairs (:class:`~pocketrefl.validate.groundtruth.ObservedGeometry`).
+
+    Returns
+    -------
+    wi, wo
+        (points² · frames · samples, 3) unit vectors in the plane's frame (z: the normal).
+    """
+    from ..simulate.camera import DEFAULT_EYE_MM
+    from ..simulate.light import hand_path
+    from ..simulate.scene import DEFAULT_GAP_MM
+    from ..validate.groundtruth import ObservedGeometry
+
+    if int(points) < 1 or int(frames) < 1 or int(samples) < 1:
+        raise InputError(
+            "capture_pairs needs points, frames and samples >= 1",
+            field="points, frames, samples",
+            value=[points, frames, samples],
+        )
+    xc = 0.5 * (DEFAULT_GAP_MM + float(chart_size_mm[0]))  # Scene.x_center
+    path = hand_path(int(frames), x_center=xc, seed=int(seed))
+    ends = path.endpoints()[path.on]
+    size = np.asarray(target_mm, dtype=np.float64)
+    geometry = ObservedGeometry(np.array([xc, *DEFAULT_EYE_MM]), ends[:, 0], ends[:, 1], size)
+    cells = (np.arange(int(points)) + 0.5) / int(points)
+    pairs = [
+        geometry.at((size[0] * cx, size[1] * cy), samples=int(samples))
+        for cy in cells
+        for cx in cells
+    ]
+    return np.concatenate([p[0] for p in pairs]), np.concatenate([p[1] for p in pairs])
+
+
+def swap_in_capture(
+    gram: ArrayLike,
+    picks: Sequence[int],
+    candidates: Sequence[int],
+    *,
+    k: int = 8,
+    rounds: int = 1,
+) -> tuple[list[int], list[tuple[int, int, float, float, float, float]]]:
+    """Swap picks for candidates where that lowers the errors most (design step 6).
+
+    Each round tries every pick against every candidate not yet picked, in place (the chart's
+    layout keeps every other tile where it was), and takes the swap with the smallest mean
+    error over all members of ``gram``; it is kept only if the largest error falls, else the
+    rounds stop. With the Gram matrix over :func:`capture_pairs` this judges a chart by what a
+    capture sees of its lobes: a near mirror's highlight is a narrow streak in the observed
+    pairs that no combination of broader lobes matches, while over the whole hemisphere the
+    same difference is a small share of the norm.
+
+    Parameters
+    ----------
+    gram
+        (N, N) Gram matrix of all members (:func:`lobe_gram`); the errors are over all of them.
+    picks
+        The design's picks (indices into ``gram``).
+    candidates
+        Members that may take a tile.
+    k
+        Neighbourhood size of the reconstruction error.
+    rounds
+        Most swaps.
+
+    Returns
+    -------
+    picks, swaps
+        The new picks, and per swap (dropped, added, mean error before, after, largest error
+        before, after).
+    """
+    g = np.asarray(gram, dtype=np.float64)
+    D = distances_from_gram(g)
+    picks = _distinct_picks(picks, len(g))
+    pool = sorted({int(c) for c in candidates})
+    if not all(0 <= c < len(g) for c in pool):
+        raise InputError("candidates must index into gram", field="candidates", value=pool)
+    errors = reconstruction_errors(g, picks, k=k, D=D)
+    swaps: list[tuple[int, int, float, float, float, float]] = []
+    for _ in range(int(rounds)):
+        best: tuple[float, int, int, NDArray[np.float64]] | None = None
+        for slot in range(len(picks)):
+            for c in pool:
+                if c in picks:
+                    continue
+                trial = picks[:slot] + [c] + picks[slot + 1 :]
+                e = reconstruction_errors(g, trial, k=k, D=D)
+                if best is None or float(np.mean(e)) < best[0]:
+                    best = (float(np.mean(e)), slot, c, e)
+        if best is None or not np.max(best[3]) < np.max(errors):
+            break
+        mean, slot, c, e = best
+        swaps.append(
+            (picks[slot], c, float(np.mean(errors)), mean, float(np.max(errors)), float(np.max(e)))
+        )
+        picks = picks[:slot] + [c] + picks[slot + 1 :]
+        errors = e
+    return picks, swaps
+
+
 # ---- from a database to a chart ---------------------------------------------------------------
 
 #: Thresholds of the count-vs-threshold table of a design report.
@@ -391,7 +538,9 @@ THRESHOLDS = (0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1, 0.12, 0.15, 0.2)
 #: maximum error up to 23 references, among tiles with a usable specular part (mean s >= 0.008),
 #: then one replacement (step 5) whose newcomer may be a near-mirror dielectric (mean s >=
 #: 0.004: a dielectric's specular albedo is its ~4 % Fresnel reflectance, so the 0.008 floor
-#: kept out every lobe sharper than chrome's, and those were the chart's worst-reconstructed).
+#: kept out every lobe sharper than chrome's, and those were the chart's worst-reconstructed),
+#: then one swap judged over the pairs the default capture observes (step 6: a second near
+#: mirror, specular-black-phenolic, takes ss440's tile).
 DEFAULT_CHART_SETTINGS: dict[str, Any] = {
     "threshold": 0.0,
     "max_tiles": 23,
@@ -403,6 +552,7 @@ DEFAULT_CHART_SETTINGS: dict[str, Any] = {
     "min_ratio": 0.05,
     "replace": 1,
     "replace_min_specular": 0.004,
+    "capture_swaps": 1,
 }
 
 
@@ -483,6 +633,7 @@ def design_chart(
     min_ratio: float = 0.0,
     replace: int = 0,
     replace_min_specular: float | None = None,
+    capture_swaps: int = 0,
     thresholds: Sequence[float] = THRESHOLDS,
     name: str = "designed",
     window_mm: Sequence[float] = (100.0, 100.0),
@@ -509,6 +660,10 @@ def design_chart(
         Rounds of :func:`replace_redundant` after the picks (0: none), its newcomers drawn from
         the materials with mean s of at least ``replace_min_specular`` (default
         ``min_specular``) and a share of at least ``min_ratio``.
+    capture_swaps
+        Rounds of :func:`swap_in_capture` after that (0: none): the errors over the pairs the
+        default capture observes (:func:`capture_pairs`, for this chart's size), over all
+        ``materials``, the newcomers from the same pool as ``replace``'s.
     thresholds
         Thresholds of the report's count table.
     name, window_mm
@@ -572,6 +727,25 @@ def design_chart(
                 }
             )
         picks = [int(pool[i]) for i in cur]
+    captured: list[dict[str, Any]] = []
+    capture_errors = None
+    if capture_swaps:
+        pairs = capture_pairs(chart_size(n + 1))
+        cgram = lobe_gram([sp.lobe for sp in splits], directions=pairs, progress=progress)
+        picks, done = swap_in_capture(cgram, picks, usable(replace_lo), k=k, rounds=capture_swaps)
+        for out_, in_, mean0, mean1, max0, max1 in done:
+            phases[picks.index(in_)] = "capture-swap"
+            captured.append(
+                {
+                    "out": materials[out_].name,
+                    "in": materials[in_].name,
+                    "mean_error_before": mean0,
+                    "mean_error_after": mean1,
+                    "max_error_before": max0,
+                    "max_error_after": max1,
+                }
+            )
+        capture_errors = reconstruction_errors(cgram, picks, k=k)
     errors = reconstruction_errors(gram, picks, k=k)
     n_tiles = n + 1
     cells = grid_cells(n_tiles)
@@ -611,6 +785,7 @@ def design_chart(
         "min_specular": float(min_specular),
         "min_ratio": float(min_ratio),
         **({"replace": int(replace), "replace_min_specular": float(replace_lo)} if replace else {}),
+        **({"capture_swaps": int(capture_swaps)} if capture_swaps else {}),
     }
     summary = {
         "database_size": len(materials),
@@ -621,6 +796,7 @@ def design_chart(
         "mean_error_non_chart": float(np.mean(rest)) if rest.size else 0.0,
         "max_error_non_chart": float(np.max(rest)) if rest.size else 0.0,
         **({"replaced": swaps} if replace else {}),
+        **({"capture_swapped": captured} if capture_swaps else {}),
     }
     chart = {
         "format": "pocketrefl-chart/1",
@@ -649,6 +825,7 @@ def design_chart(
                 "phase": phases[order[i]] if i in order else None,
                 "s": float(s[i]),
                 "d": float(d[i]),
+                **({} if capture_errors is None else {"capture_error": float(capture_errors[i])}),
             }
             for i, m in enumerate(materials)
         ],

@@ -17,10 +17,12 @@ from numpy.typing import ArrayLike, NDArray
 from .._shared.errors import InputError
 from .._shared.validation import as_vectors
 
-__all__ = ["Camera", "default_camera", "look_at_rotation", "GROUP_SPAN"]
+__all__ = ["Camera", "default_camera", "look_at_rotation", "GROUP_SPAN", "DEFAULT_EYE_MM"]
 
 #: Fraction of the image width the target + chart group spans with the default camera.
 GROUP_SPAN = 0.6
+#: The default camera's distance along +Y from the group's centre and its height (mm).
+DEFAULT_EYE_MM = (400.0, 500.0)
 
 
 def look_at_rotation(eye: ArrayLike, target: ArrayLike, up: ArrayLike) -> NDArray[np.float64]:
@@ -138,8 +140,8 @@ def default_camera(
     width: int = 1280,
     height: int = 720,
     *,
-    distance_y: float = 400.0,
-    height_mm: float = 500.0,
+    distance_y: float = DEFAULT_EYE_MM[0],
+    height_mm: float = DEFAULT_EYE_MM[1],
     span: float = GROUP_SPAN,
 ) -> Camera:
     """The default camera of conventions.md for a :class:`~pocketrefl.simulate.scene.Scene`.

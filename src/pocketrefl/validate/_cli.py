@@ -28,6 +28,12 @@ from .._shared.cli import friendly
     help="Comma-separated parts of the full protocol to run.",
 )
 @click.option(
+    "--variants",
+    default=None,
+    help="Comma-separated variants to keep in every case (e.g. paper,local+bound) "
+    "[default: each case's own].",
+)
+@click.option(
     "--json",
     "json_path",
     type=click.Path(path_type=Path),
@@ -36,7 +42,14 @@ from .._shared.cli import friendly
 )
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @friendly
-def validate(out: Path, quick: bool, parts: str, json_path: Path | None, no_progress: bool) -> None:
+def validate(
+    out: Path,
+    quick: bool,
+    parts: str,
+    variants: str | None,
+    json_path: Path | None,
+    no_progress: bool,
+) -> None:
     """Simulate the paper's validation target, reconstruct it, measure every material's error.
 
     Every database material as a tile of a 10 cm target beside the chart, the default camera
@@ -50,6 +63,7 @@ def validate(out: Path, quick: bool, parts: str, json_path: Path | None, no_prog
         out,
         quick=quick,
         parts=[p.strip() for p in parts.split(",") if p.strip()],
+        variants=None if variants is None else [v.strip() for v in variants.split(",") if v],
         progress=not no_progress,
         json_path=json_path,
     )

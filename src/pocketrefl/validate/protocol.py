@@ -134,13 +134,39 @@ def _materials(step: int) -> list[str]:
     return names[::step]
 
 
-def plan(quick: bool = False, parts: Sequence[str] = PARTS) -> list[Case]:
-    """The cases of a run: the full protocol, or the ``quick`` smoke version (a few minutes)."""
+def plan(
+    quick: bool = False, parts: Sequence[str] = PARTS, variants: Sequence[str] | None = None
+) -> list[Case]:
+    """The cases of a run: the full protocol, or the ``quick`` smoke version (a few minutes).
+
+    ``variants`` keeps only those variants in every case (a case left with none is dropped):
+    e.g. ``["paper", "local+bound"]`` for a sweep in half the time.
+    """
     for p in parts:
         if p not in PARTS:
             raise InputError(
                 f"unknown validation part {p!r}", field="parts", value=p, hint=f"Valid: {PARTS}"
             )
+    if variants is None:
+        return _plan(quick, parts)
+    known = list(dict.fromkeys([*VARIANTS, *SWEEP_VARIANTS]))
+    for v in variants:
+        if v not in known:
+            raise InputError(
+                f"unknown validation variant {v!r}",
+                field="variants",
+                value=v,
+                hint=f"Valid: {', '.join(known)}",
+            )
+    cases = []
+    for c in _plan(quick, parts):
+        c.variants = [v for v in c.variants if v in variants]
+        if c.variants:
+            cases.append(c)
+    return cases
+
+
+def _plan(quick: bool, parts: Sequence[str]) -> list[Case]:
     if quick:
         quick_setup = Setup(width=320, height=180, frames=240, resolution=32)
         variants = ["paper", "no DTW", "local", "local+bound"]
@@ -398,11 +424,12 @@ def run_validation(
     *,
     quick: bool = False,
     parts: Sequence[str] = PARTS,
+    variants: Sequence[str] | None = None,
     progress: bool = True,
     json_path: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
     """Run the protocol; write ``validation.json``, ``fig8.png``, ``worst.png`` and, with a
-    sweep, ``sweeps.png`` to ``out``.
+    sweep, ``sweeps.png`` to ``out``. ``variants``: only those (:func:`plan`).
 
     Returns the JSON's content: ``average`` and ``worst`` (whole hemisphere, the paper's
     figure, main case), ``observed``, ``theta80`` and ``measured`` (the database's measured
@@ -415,9 +442,9 @@ def run_validation(
     from .groundtruth import load_ground_truth
     from .pictures import contact_sheet, fig8, sweeps_plot
 
+    cases = plan(quick, parts, variants)  # a bad part or variant fails before anything is made
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    cases = plan(quick, parts)
     timings = Timings()
     result: dict[str, Any] = {
         "format": FORMAT,
