@@ -189,7 +189,7 @@ def test_quick_validation_writes_its_json_and_pictures(tmp_path, monkeypatch):
     guide.variants = ["paper", "no DTW"]
     cases.append(guide)
     (out / "captures" / "guide").symlink_to(out / "captures" / "quick")
-    monkeypatch.setattr(protocol, "plan", lambda q=False, parts=PARTS: cases)
+    monkeypatch.setattr(protocol, "plan", lambda q=False, parts=PARTS, variants=None: cases)
     got = protocol.run_validation(out, quick=True, progress=False)
     assert got["headline"] == {"case": "quick", "variant": "no DTW"}
     no_dtw = res["cases"]["quick"]["variants"]["no DTW"]["summary"]

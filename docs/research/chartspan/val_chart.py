@@ -20,7 +20,7 @@ C.load_chart = lambda path=None: orig(path if path is not None else chart_path)
 orig_plan = P.plan
 
 
-def plan(quick=False, parts=P.PARTS):
+def plan(quick=False, parts=P.PARTS, variants_=None):
     cases = orig_plan(quick, ["main"])
     cases[0].variants = variants
     return cases

@@ -36,5 +36,5 @@ picked = [
     )
     for n in names
 ]
-P.plan = lambda quick=False, parts=P.PARTS: picked
+P.plan = lambda quick=False, parts=P.PARTS, variants=None: picked
 P.run_validation(out, parts=["main", "locality", "robustness"], progress=False)
