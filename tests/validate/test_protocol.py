@@ -74,6 +74,9 @@ def test_plan_keeps_only_the_variants_asked_for(tmp_path):
     r = CliRunner().invoke(main, args)
     assert r.exit_code != 0 and "unknown validation variant 'x'" in r.output
     assert not out.exists()  # nothing made before the plan is checked
+    args[args.index("x")] = "local+bound"  # a known variant that no case of main runs
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code != 0 and "no case of these parts" in r.output and not out.exists()
 
 
 def test_summarize_average_worst_and_groups():

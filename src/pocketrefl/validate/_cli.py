@@ -59,11 +59,12 @@ def validate(
     """
     from .protocol import run_validation
 
+    keep = None if variants is None else [v.strip() for v in variants.split(",") if v.strip()]
     run_validation(
         out,
         quick=quick,
         parts=[p.strip() for p in parts.split(",") if p.strip()],
-        variants=None if variants is None else [v.strip() for v in variants.split(",") if v],
+        variants=keep,
         progress=not no_progress,
         json_path=json_path,
     )

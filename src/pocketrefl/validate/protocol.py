@@ -443,6 +443,13 @@ def run_validation(
     from .pictures import contact_sheet, fig8, sweeps_plot
 
     cases = plan(quick, parts, variants)  # a bad part or variant fails before anything is made
+    if not cases:
+        raise InputError(
+            "no case of these parts runs any of these variants",
+            field="variants",
+            value=list(variants or []),
+            hint="The main part alone runs 'paper'; add 'ablations' for the others",
+        )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     timings = Timings()
