@@ -424,7 +424,7 @@ def capture_pairs(
     """The (light, view) pairs the simulator's default capture observes on a target.
 
     The default scene (docs/conventions.md): a ``target_mm`` target beside a chart of
-    ``chart_size_mm`` (:data:`~pocketrefl.simulate.scene.DEFAULT_GAP_MM` between them), the
+    ``chart_size_mm`` (:func:`~pocketrefl.simulate.scene.group_x_center`), the
     default camera (:data:`~pocketrefl.simulate.camera.DEFAULT_EYE_MM` from the group's
     centre), the default hand-carried sweep (:func:`~pocketrefl.simulate.light.hand_path`,
     ``frames`` lit frames, seeded with ``seed``). At the centres of ``points`` × ``points``
@@ -439,7 +439,7 @@ def capture_pairs(
     """
     from ..simulate.camera import DEFAULT_EYE_MM
     from ..simulate.light import hand_path
-    from ..simulate.scene import DEFAULT_GAP_MM
+    from ..simulate.scene import group_x_center
     from ..validate.groundtruth import ObservedGeometry
 
     if int(points) < 1 or int(frames) < 1 or int(samples) < 1:
@@ -448,7 +448,7 @@ def capture_pairs(
             field="points, frames, samples",
             value=[points, frames, samples],
         )
-    xc = 0.5 * (DEFAULT_GAP_MM + float(chart_size_mm[0]))  # Scene.x_center
+    xc = group_x_center(float(chart_size_mm[0]))
     path = hand_path(int(frames), x_center=xc, seed=int(seed))
     ends = path.endpoints()[path.on]
     size = np.asarray(target_mm, dtype=np.float64)

@@ -351,7 +351,7 @@ class LocalReferences:
         rows = np.arange(r0, r1)
         nodes, a_n, B_n = self._columns(rows, c0, c1)
         nr, nn, J, T = len(rows), len(nodes), B_n.shape[2], B_n.shape[3]
-        a_n, B_n = a_n.reshape(nr, nn, T), B_n.reshape(nr, nn, J * T)
+        B_n = B_n.reshape(nr, nn, J * T)  # a_n is (nr, nn, T) already
         # linear interpolation along x between the rendered columns
         cols = np.arange(c0, c1, dtype=np.float64)
         i = np.clip(np.searchsorted(nodes, cols, side="right") - 1, 0, nn - 2).astype(np.int64)

@@ -20,7 +20,7 @@ from ..chart import Chart, chart_from_dict
 from .markers import MarkerLayer
 from .targets import SVBRDFTarget, Target
 
-__all__ = ["Scene", "default_chart", "BASE_ALBEDO", "DEFAULT_GAP_MM"]
+__all__ = ["Scene", "default_chart", "group_x_center", "BASE_ALBEDO", "DEFAULT_GAP_MM"]
 
 #: Albedo of the dark matte base (docs/conventions.md).
 BASE_ALBEDO = 0.04
@@ -29,6 +29,12 @@ DEFAULT_GAP_MM = 10.0
 
 # surface kinds of the material table rows
 KIND_BASE, KIND_TARGET, KIND_CHART = 0, 1, 2
+
+
+def group_x_center(chart_width_mm: float, gap_mm: float = DEFAULT_GAP_MM) -> float:
+    """X of the centre of the target + gap + chart group (the target centred on X = 0, the
+    chart to its right): half of the gap plus the chart's width, whatever the target's."""
+    return 0.5 * (gap_mm + chart_width_mm)
 
 
 def default_chart() -> Chart:
@@ -153,8 +159,7 @@ class Scene:
     @property
     def x_center(self) -> float:
         """X of the centre of the target + chart group (camera and light are centred on it)."""
-        w, _ = self.target.size_mm
-        return 0.5 * (-w / 2 + w / 2 + self.gap_mm + float(self.chart.size_mm[0]))
+        return group_x_center(float(self.chart.size_mm[0]), self.gap_mm)
 
     def target_corners_world(self) -> NDArray[np.float64]:
         """(4, 3) world corners of the target, order (0,0), (W,0), (W,H), (0,H)."""
