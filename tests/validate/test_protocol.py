@@ -13,7 +13,17 @@ from pocketrefl.brdf import Lambert, get_material
 from pocketrefl.chart import load_chart
 from pocketrefl.validate.errors import span_errors
 from pocketrefl.validate.pictures import sphere_render
-from pocketrefl.validate.protocol import PARTS, plan, summarize
+from pocketrefl.validate.protocol import (
+    GOAL,
+    HOLDOUT_RATIO,
+    PAPER,
+    PARTS,
+    holdout_ratios,
+    plan,
+    reaches,
+    summarize,
+    targets_table,
+)
 
 
 def test_full_plan_covers_every_part_once():
@@ -108,6 +118,85 @@ def test_summarize_average_worst_and_groups():
     assert s["specular_bias"] == pytest.approx(-0.2)
     assert s["measured"]["whole"] == {"average": 0.1, "worst": 0.1, "n": 1}
     assert s["authored"]["whole"]["n"] == 0  # b's origin is not given: in neither group
+    # 2 % / 2 % observed is within the goal; 10 % / 15 % (θ ≤ 80°) and 20 % / 30 % (whole)
+    # have their average above the paper's 8 %
+    assert s["reaches"] == {"observed": "goal", "theta80": None, "whole": None}
+
+
+def test_reaches_the_targets_at_their_edges():
+    # the paper: 8 % average, 16 % worst (Ren et al. 2011, §8); the goal: half of each
+    assert PAPER == {"average": 0.08, "worst": 0.16} and GOAL == {"average": 0.04, "worst": 0.08}
+    assert reaches({"average": 0.04, "worst": 0.08}) == "goal"  # both bounds inclusive
+    assert reaches({"average": 0.04, "worst": 0.0801}) == "paper"
+    assert reaches({"average": 0.0401, "worst": 0.01}) == "paper"
+    assert reaches({"average": 0.08, "worst": 0.16}) == "paper"
+    assert reaches({"average": 0.01, "worst": 0.161}) is None  # one bad material is enough
+    assert reaches({"average": 0.081, "worst": 0.1}) is None
+    assert reaches({"average": None, "worst": None, "n": 0}) is None
+
+
+def _case(part, label, **variants):
+    stats = lambda a, w: {"average": a, "worst": w, "n": 3}  # noqa: E731
+    return {
+        "part": part,
+        "label": label,
+        "variants": {
+            v: {
+                "summary": {
+                    "observed": stats(a, w),
+                    "theta80": stats(2 * a, 2 * w),
+                    "whole": stats(10 * a, 10 * w),
+                    "measured": {"observed": stats(None, None)},
+                }
+            }
+            for v, (a, w) in variants.items()
+        },
+    }
+
+
+def test_holdout_ratios_against_the_sweep_baseline():
+    result = {
+        "cases": {
+            "sweep": _case("sweep", "sweep baseline", paper=(0.10, 0.40), fit=(0.02, 0.04)),
+            "holdout": _case("holdout", "hold-out chart", paper=(0.12, 0.40), fit=(0.02, 0.07)),
+        }
+    }
+    r = holdout_ratios(result)
+    assert set(r) == {"paper", "fit"}
+    assert r["paper"] == {
+        "average": pytest.approx(1.2),
+        "worst": pytest.approx(1.0),
+        "within": True,
+    }
+    assert r["fit"]["worst"] == pytest.approx(1.75) and r["fit"]["worst"] > HOLDOUT_RATIO
+    assert r["fit"]["within"] is False  # the mean within 1.5×, the worst not
+    del result["cases"]["sweep"]
+    assert holdout_ratios(result) == {}  # nothing to compare with
+
+
+def test_targets_table_marks_each_metric():
+    from rich.console import Console
+
+    result = {"cases": {"main": _case("main", "", paper=(0.5, 2.0), fit=(0.03, 0.07))}}
+    for case in result["cases"].values():
+        for ev in case["variants"].values():
+            ev["summary"]["measured"]["observed"] = {"average": 0.07, "worst": 0.15, "n": 2}
+    console = Console(width=120, record=True, color_system=None)
+    console.print(targets_table(result))
+    text = console.export_text()
+    rows = {
+        ln.split()[0]: ln.split() for ln in text.splitlines() if ln.startswith("   ") and ln.strip()
+    }
+    # fit: observed 3 / 7 % (the goal), θ ≤ 80° 6 / 14 % (the paper's), whole 30 / 70 %
+    # (neither), the MERL materials 7 / 15 % (the paper's)
+    assert rows["fit"] == ["fit", "3.0/7.0", "goal", "6.0/14.0", "paper", "30.0/70.0"] + [
+        "7.0/15.0",
+        "paper",
+    ]
+    assert rows["paper"] == ["paper", "50.0/200.0", "100.0/400.0", "500.0/2000.0"] + [
+        "7.0/15.0",
+        "paper",
+    ]
 
 
 def test_span_floor_is_zero_on_the_chart_and_positive_off_it():
@@ -168,6 +257,9 @@ def test_quick_validation_writes_its_json_and_pictures(tmp_path, monkeypatch):
     assert (out / "worst.png").stat().st_size > 10_000
     assert not (out / "sweeps.png").exists()  # no sweep in the quick mode
     assert res["headline"] == {"case": "quick", "variant": "paper"}
+    assert res["paper"] == PAPER and res["goal"] == GOAL
+    assert sm["reaches"] == {k: reaches(sm[k]) for k in ("observed", "theta80", "whole")}
+    assert "holdout_ratio" not in res  # no hold-out case in the quick mode
     # the paper's kind of material (the database's measurements) among the quick target's 17
     measured = [m for m in mats.values() if m["measured"]]
     assert 0 < len(measured) < len(mats)

@@ -99,3 +99,24 @@ def texels_of(picks, name):
     rows = [(p, met) for n, p, met in picks if n == name]
     tx = np.array(sorted({p for p, _ in rows}))
     return tx, {int(p): i for i, p in enumerate(tx)}, rows
+
+
+def bounded_fit(X, y, sat, ow, max_iter=60):
+    """Non-negative least squares of one channel's sequence ``y`` (T,) on the rows of ``X``
+    (K, T), its clipped frames ``sat`` read as lower bounds: a prediction above a clipped value
+    costs ``ow`` times its square, as the shipped kernel's overshoot weight does (reweighted
+    BVLS until the set of overshooting frames is stable, at most ``max_iter`` rounds).
+    Returns ``(weights, objective)``."""
+    from scipy.optimize import lsq_linear
+
+    w = np.ones(len(y))
+    for _ in range(max_iter):
+        sw = np.sqrt(w)
+        sol = lsq_linear((X * sw[None]).T, y * sw, bounds=(0, np.inf), method="bvls").x
+        pred = sol @ X
+        nw = np.where(sat & (pred > y), ow, 1.0)
+        if np.array_equal(nw, w):
+            break
+        w = nw
+    r = y - pred
+    return sol, np.sum(r[~sat] ** 2) + np.sum(np.where(r[sat] > 0, r[sat] ** 2, ow * r[sat] ** 2))

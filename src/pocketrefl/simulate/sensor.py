@@ -86,7 +86,7 @@ class Sensor:
         Exposure compensation in stops (EV): the auto-exposure aims ``2**exposure_compensation``
         times brighter than its metering rule (both ``key`` and ``highlight_key``), as a phone's
         exposure slider does. The capture guide's -1 keeps white metals' highlights measured
-        (README, *The capture guide's exposure*; docs/capture.md).
+        (docs/capture.md; *The capture guide's exposure* in docs/validation-history.md).
     exposure_jitter
         Standard deviation of an independent per-frame log-exposure error (0 = none, the
         default): an auto-exposure that hunts from frame to frame.

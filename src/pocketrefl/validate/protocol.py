@@ -55,17 +55,29 @@ from .._shared.io import write_json_atomic
 from .._shared.progress import Timings, console
 
 __all__ = [
+    "GOAL",
+    "PAPER",
     "PARTS",
     "Setup",
     "VARIANTS",
     "Case",
     "plan",
     "run_validation",
+    "holdout_ratios",
+    "reaches",
     "summarize",
+    "targets_table",
 ]
 
 #: The paper's figures (Ren et al. 2011, §8): average and worst RMS error over the 100 materials.
 PAPER = {"average": 0.08, "worst": 0.16}
+#: The project's goal (half the paper's figures; the hold-out chart within ``HOLDOUT_RATIO`` of
+#: the default chart's figures on the same target).
+GOAL = {"average": 0.04, "worst": 0.08}
+HOLDOUT_RATIO = 1.5
+#: The metrics a summary's ``reaches`` judges, in the order they are printed.
+TARGET_METRICS = ("observed", "theta80", "whole")
+METRIC_HEADS = {"observed": "observed pairs", "theta80": "θ ≤ 80°", "whole": "whole hemisphere"}
 #: Every 3rd lit frame's directions for the observed-direction errors (see ObservedGeometry.at).
 OBSERVED_STEP = 3
 PARTS = ("main", "ablations", "exposure", "locality", "robustness", "holdout", "designed")
@@ -408,7 +420,80 @@ def summarize(per: dict[str, dict[str, Any]]) -> dict[str, Any]:
     out["specular_bias"] = float(np.mean(bias)) if bias else None
     out["average"] = out["whole"]["average"]
     out["worst"] = out["whole"]["worst"]
+    out["reaches"] = {key: reaches(out[key]) for key in TARGET_METRICS}
     return out
+
+
+def reaches(stats: dict[str, Any]) -> str | None:
+    """The highest target an ``{"average", "worst"}`` pair meets: ``"goal"`` (:data:`GOAL`, both
+    within), ``"paper"`` (:data:`PAPER`), or None (above the paper's, or no materials)."""
+    avg, worst = stats.get("average"), stats.get("worst")
+    if avg is None or worst is None:
+        return None
+    for name, target in (("goal", GOAL), ("paper", PAPER)):
+        if avg <= target["average"] and worst <= target["worst"]:
+            return name
+    return None
+
+
+def holdout_ratios(result: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The hold-out chart's figures over the default chart's on the same target (the sweep
+    baseline), observed pairs: ``{variant: {"average", "worst", "within"}}`` for every variant
+    both cases ran; ``within``: both ratios at most :data:`HOLDOUT_RATIO`. Empty unless both ran.
+    """
+    cases = result["cases"]
+    held = next((c for c in cases.values() if c["part"] == "holdout"), None)
+    base = cases.get("sweep")
+    if held is None or base is None:
+        return {}
+    out = {}
+    for v, ev in held["variants"].items():
+        if v not in base["variants"]:
+            continue
+        h, b = ev["summary"]["observed"], base["variants"][v]["summary"]["observed"]
+        if not (h["average"] and b["average"] and h["worst"] and b["worst"]):
+            continue
+        ra, rw = h["average"] / b["average"], h["worst"] / b["worst"]
+        out[v] = {"average": ra, "worst": rw, "within": max(ra, rw) <= HOLDOUT_RATIO}
+    return out
+
+
+def _pair(target: dict[str, float]) -> str:
+    return f"{100 * target['average']:g} / {100 * target['worst']:g} %"
+
+
+def targets_table(result: dict[str, Any]):
+    """Every case and variant against the paper's figures and the goal (a rich Table)."""
+    from rich import box
+    from rich.table import Table
+
+    label = {"goal": " [green]goal[/]", "paper": " [yellow]paper[/]", None: ""}
+    t = Table(
+        title=f"against the paper's figures ({_pair(PAPER)}) and the goal ({_pair(GOAL)}), "
+        "mean / worst %",
+        title_justify="left",
+        box=box.SIMPLE_HEAD,
+        pad_edge=False,
+    )
+    t.add_column("case / variant")
+    for key in TARGET_METRICS:
+        t.add_column(METRIC_HEADS[key], justify="right")
+    t.add_column("MERL, observed", justify="right")
+    for name, case in result["cases"].items():
+        t.add_row(f"[bold]{case['label'] or name}[/]", *[""] * (len(TARGET_METRICS) + 1))
+        for v, ev in case["variants"].items():
+            sm = ev["summary"]
+            cells = []
+            for stats in [sm[key] for key in TARGET_METRICS] + [sm["measured"]["observed"]]:
+                if stats["average"] is None:
+                    cells.append("")
+                    continue
+                cells.append(
+                    f"{100 * stats['average']:.1f}/{100 * stats['worst']:.1f}"
+                    f"{label[reaches(stats)]}"
+                )
+            t.add_row(f"  {v}", *cells)
+    return t
 
 
 # -- the run --------------------------------------------------------------------------------
@@ -457,6 +542,7 @@ def run_validation(
         "format": FORMAT,
         "quick": quick,
         "paper": PAPER,
+        "goal": GOAL,
         "metric": "Ngan et al. 2005 RMS error, relative to the material's largest albedo",
         "cases": {},
     }
@@ -529,6 +615,9 @@ def run_validation(
             "ev": guide.setup.exposure_ev,
             **{key: sm[key] for key in ("whole", "theta80", "observed", "measured")},
         }
+    held = holdout_ratios(result)
+    if held:
+        result["holdout_ratio"] = held
     fig8(result, out / "fig8.png")
     sweeps_plot(result, out / "sweeps.png")
     if worst_pick is not None:
@@ -537,6 +626,13 @@ def run_validation(
     if json_path is not None:
         write_json_atomic(Path(json_path), result)
     console.print(timings.table("validation: time per stage"))
+    console.print(targets_table(result))
+    for v, r in held.items():
+        console.print(
+            f"hold-out chart ({v}) over the default chart on the same target, observed: "
+            f"{r['average']:.2f}× the mean, {r['worst']:.2f}× the worst "
+            f"({'within' if r['within'] else 'beyond'} the goal's {HOLDOUT_RATIO}×)"
+        )
     console.print(
         f"average {100 * result['average']:.1f} %, worst {100 * result['worst']:.1f} % "
         f"(whole hemisphere; the paper: 8 % / 16 %); over the observed directions "
