@@ -269,11 +269,17 @@ def test_quick_validation_writes_its_json_and_pictures(tmp_path, monkeypatch):
     # the environment the figures were measured in
     env = res["environment"]
     assert env["packages"]["numpy"] == np.__version__ and env["cpu_count"] >= 1
-    # a rerun reuses the cached capture
+    assert not any(v["reused"] for v in quick.values())
+    # a rerun reuses the cached capture and every reconstruction, with the same figures
     stamp = (out / "captures" / "quick" / "validation-case.json").stat().st_mtime_ns
     r = CliRunner().invoke(main, ["validate", "--quick", "-o", str(out), "--no-progress"])
     assert r.exit_code == 0, r.output
     assert (out / "captures" / "quick" / "validation-case.json").stat().st_mtime_ns == stamp
+    assert r.output.count("reconstruction reused") == len(quick)
+    again = json.loads((out / "validation.json").read_text())["cases"]["quick"]["variants"]
+    for v, ev in again.items():
+        assert ev["reused"] and ev["materials"] == quick[v]["materials"]
+        assert ev["summary"] == quick[v]["summary"]
     # a plan whose case has no ``paper`` variant runs too: its first variant heads the JSON
     from pocketrefl.validate import protocol
 
@@ -427,3 +433,76 @@ def test_sweeps_are_grouped_by_the_setting_they_vary_and_plotted(tmp_path):
     assert sweep_settings(result) == {}
     assert sweeps_plot(result, tmp_path / "none.png") is None
     assert not (tmp_path / "none.png").exists()
+
+
+def test_a_reconstruction_is_reused_only_under_the_same_stamp(tmp_path, monkeypatch):
+    """``reconstruction``: saved with its stamp; reused when case, variant and code match."""
+    import pocketrefl.pipeline as pipeline
+    from pocketrefl.svbrdf import SVBRDF, save
+    from pocketrefl.validate import protocol
+
+    chart = load_chart()
+    rng = np.random.default_rng(0)
+    calls = []
+
+    def fake_reconstruct(capture, out, *, resolution, progress, **settings):
+        calls.append(settings)
+        J = len(chart.specular)
+        sv = SVBRDF(
+            np.array([100.0, 100.0]),
+            rng.random((2, 2, 3)).astype(np.float32),
+            rng.random((2, 2, 3)).astype(np.float32),
+            rng.integers(0, J, (2, 2, 1)).astype(np.int16),
+            np.ones((2, 2, 1), np.float32),
+            np.zeros((2, 2), np.float32),
+            chart,
+        )
+        save(sv, out)
+
+    monkeypatch.setattr(pipeline, "reconstruct", fake_reconstruct)
+    case = plan(True)[0]
+    code = {"source": "a", "environment": {"numpy": "1"}}
+    folder = tmp_path / "reconstructions" / case.name
+    sv1, sec1, reused1 = protocol.reconstruction(case, "no DTW", tmp_path, folder, code)
+    assert not reused1 and calls == [{"align": False}] and sec1 >= 0
+    assert (folder / "no-DTW" / "svbrdf.json").exists() and (folder / "no-DTW.json").exists()
+    sv2, sec2, reused2 = protocol.reconstruction(case, "no DTW", tmp_path, folder, code)
+    assert reused2 and len(calls) == 1 and sec2 == pytest.approx(sec1)
+    np.testing.assert_array_equal(sv2.diffuse, sv1.diffuse)  # the saved maps, read back
+    # another variant, other code or another case: made again
+    protocol.reconstruction(case, "local+bound", tmp_path, folder, code)
+    assert len(calls) == 2 and (folder / "local+bound" / "svbrdf.json").exists()
+    protocol.reconstruction(case, "no DTW", tmp_path, folder, {**code, "source": "b"})
+    assert len(calls) == 3
+    other = replace(case, setup=replace(case.setup, seed=1))
+    protocol.reconstruction(other, "no DTW", tmp_path, folder, {**code, "source": "b"})
+    assert len(calls) == 4
+    # a folder whose stamp is gone (a crash between the maps and the stamp) is made again
+    (folder / "no-DTW.json").unlink()
+    protocol.reconstruction(other, "no DTW", tmp_path, folder, {**code, "source": "b"})
+    assert len(calls) == 5
+    # and so is one whose capture was written again since
+    protocol.reconstruction(other, "no DTW", tmp_path, folder, {**code, "source": "b"})
+    assert len(calls) == 5
+    (tmp_path / "capture.json").write_text("{}")
+    protocol.reconstruction(other, "no DTW", tmp_path, folder, {**code, "source": "b"})
+    assert len(calls) == 6
+
+
+def test_source_digest_follows_paths_and_contents(tmp_path):
+    from pocketrefl._shared.environment import source_digest
+
+    (tmp_path / "a.py").write_text("x = 1\n")
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "data.json").write_text("{}")
+    d0 = source_digest(tmp_path)
+    assert len(d0) == 64 and source_digest(tmp_path) == d0
+    (tmp_path / "__pycache__").mkdir()
+    (tmp_path / "__pycache__" / "a.cpython-311.pyc").write_bytes(b"\x00")
+    assert source_digest(tmp_path) == d0  # caches do not count
+    (tmp_path / "a.py").write_text("x = 2\n")
+    d1 = source_digest(tmp_path)
+    assert d1 != d0
+    (tmp_path / "sub" / "data.json").rename(tmp_path / "data.json")
+    assert source_digest(tmp_path) != d1  # the same bytes under another path
+    assert source_digest() == source_digest()  # the installed package's

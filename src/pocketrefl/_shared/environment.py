@@ -8,12 +8,14 @@ say which one it was.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import platform
 from importlib import metadata
+from pathlib import Path
 from typing import Any
 
-__all__ = ["ENV_PACKAGES", "environment"]
+__all__ = ["ENV_PACKAGES", "environment", "source_digest"]
 
 #: Packages whose versions :func:`environment` records.
 ENV_PACKAGES = ("numpy", "scipy", "numba", "llvmlite", "opencv-python-headless", "av")
@@ -60,3 +62,21 @@ def _cpu() -> tuple[str, list[str] | None]:
     except OSError:
         pass
     return name or platform.processor() or platform.machine(), flags
+
+
+def source_digest(root: str | os.PathLike[str] | None = None) -> str:
+    """SHA-256 of every file of the package (code and data, not ``__pycache__``), by path and
+    content: it changes with anything that could change a result computed by this code.
+
+    ``root``: the folder to digest (default: the installed ``pocketrefl`` package).
+    """
+    root = Path(__file__).resolve().parents[1] if root is None else Path(root)
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*")):
+        if not path.is_file() or "__pycache__" in path.parts or path.suffix == ".pyc":
+            continue
+        h.update(path.relative_to(root).as_posix().encode())
+        h.update(b"\0")
+        h.update(path.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()

@@ -16,7 +16,8 @@ from .._shared.cli import friendly
     type=click.Path(path_type=Path),
     default=Path("validation-out"),
     show_default=True,
-    help="Folder for the captures (cached: a rerun resumes), validation.json and the plots.",
+    help="Folder for the captures and reconstructions (cached: a rerun resumes), "
+    "validation.json and the plots.",
 )
 @click.option(
     "--quick", is_flag=True, help="Smoke version (320x180, 240 frames, 17 materials): minutes."

@@ -33,7 +33,9 @@ path estimated from the capture (:mod:`pocketrefl.reconstruct.locality`), and wi
 (``clipped="bound"``); ``paper`` stays the paper's method, the baseline. The ablations also
 have ``bound`` (the paper's method with the bounds).
 
-Captures are cached under ``OUT/captures/<case>/`` (an interrupted run resumes there).
+Captures are cached under ``OUT/captures/<case>/`` and reconstructions under
+``OUT/reconstructions/<case>/<variant>/`` with a stamp of the code that made them
+(:func:`reconstruction`): an interrupted run resumes at the variant it was on.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from .._shared.environment import environment
+from .._shared.environment import environment, source_digest
 from .._shared.errors import InputError
 from .._shared.io import write_json_atomic
 from .._shared.progress import Timings, console
@@ -62,6 +64,7 @@ __all__ = [
     "VARIANTS",
     "Case",
     "plan",
+    "reconstruction",
     "run_validation",
     "holdout_ratios",
     "reaches",
@@ -343,6 +346,56 @@ def simulate_case(case: Case, folder: Path, *, progress: bool = True) -> Path:
 # -- evaluation -----------------------------------------------------------------------------
 
 
+def _slug(variant: str) -> str:
+    return "".join(c if c.isalnum() or c in "+=.-" else "-" for c in variant)
+
+
+def reconstruction(
+    case: Case,
+    variant: str,
+    capture: Path,
+    folder: Path,
+    code: dict[str, Any],
+    *,
+    progress: bool = True,
+):
+    """The SVBRDF of ``case`` reconstructed with ``variant``: ``(svbrdf, seconds, reused)``.
+
+    Saved under ``folder/<variant>/`` (atomically) with a stamp beside it, ``<variant>.json``:
+    the case, the capture file's time, the variant's settings and ``code`` (the run passes
+    the package's ``source_digest()`` and ``environment()``, :mod:`pocketrefl._shared.
+    environment`). A rerun whose stamp matches loads it instead of reconstructing (an
+    interrupted run resumes at the variant it was on); any other stamp reconstructs it again.
+    The SVBRDF returned is always the saved one read back, so a resumed run's figures equal a
+    fresh run's.
+    ``seconds``: the reconstruction's time, as measured when it was made.
+    """
+    from ..pipeline import reconstruct
+    from ..svbrdf import load
+
+    path = folder / _slug(variant)
+    meta = folder / f"{_slug(variant)}.json"
+    # the capture's own file time too: a capture simulated again (e.g. after its folder was
+    # deleted) is reconstructed again, whatever its stamp
+    made = [f.stat().st_mtime_ns for f in (Path(capture) / "capture.json",) if f.exists()]
+    stamp = json.loads(
+        json.dumps(
+            {"case": _stamp(case), "capture": made, "variant": VARIANTS[variant], "code": code}
+        )
+    )
+    if (path / "svbrdf.json").exists() and meta.exists():
+        doc = json.loads(meta.read_text())
+        if doc.get("stamp") == stamp:
+            return load(path), float(doc["seconds"]), True
+    meta.unlink(missing_ok=True)  # a crash from here on leaves no stamp: the next run redoes it
+    t0 = time.perf_counter()
+    s = case.setup
+    reconstruct(capture, path, resolution=s.resolution, progress=progress, **VARIANTS[variant])
+    seconds = time.perf_counter() - t0
+    write_json_atomic(meta, {"stamp": stamp, "seconds": seconds})
+    return load(path), seconds, False
+
+
 def _lum(rgb: np.ndarray) -> float:
     return float(np.asarray(rgb, float) @ np.array([0.2126, 0.7152, 0.0722]))
 
@@ -522,7 +575,6 @@ def run_validation(
     per-material errors.
     """
     from ..chart import load_chart
-    from ..pipeline import reconstruct
     from .errors import ObservedErrors, span_errors
     from .groundtruth import load_ground_truth
     from .pictures import contact_sheet, fig8, sweeps_plot
@@ -537,6 +589,7 @@ def run_validation(
         )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    code = {"source": source_digest(), "environment": environment()}
     timings = Timings()
     result: dict[str, Any] = {
         "format": FORMAT,
@@ -574,13 +627,21 @@ def run_validation(
         observed = None
         for v in case.variants:
             t0 = time.perf_counter()
-            r = reconstruct(cap, None, resolution=s.resolution, progress=progress, **VARIANTS[v])
-            timings.stages[f"{case.name}: {v}"] = time.perf_counter() - t0
+            sv, seconds, reused = reconstruction(
+                case, v, cap, out / "reconstructions" / case.name, code, progress=progress
+            )
+            timings.stages[f"{case.name}: {v}" + (" (reused)" if reused else "")] = (
+                time.perf_counter() - t0
+            )
+            if reused:
+                console.print(f"  {v}: reconstruction reused (its stamp matches)")
+            t1 = time.perf_counter()
             if observed is None:
-                observed = ObservedErrors(r.svbrdf, gt, cap, frame_step=OBSERVED_STEP)
+                observed = ObservedErrors(sv, gt, cap, frame_step=OBSERVED_STEP)
                 span_observed = observed.floors()
-            ev = evaluate(r.svbrdf, gt, observed, names, span, span_observed)
-            ev["seconds"] = time.perf_counter() - t0
+            ev = evaluate(sv, gt, observed, names, span, span_observed)
+            ev["seconds"] = seconds + time.perf_counter() - t1
+            ev["reused"] = reused
             entry["variants"][v] = ev
             sm = ev["summary"]
             console.print(
@@ -591,7 +652,7 @@ def run_validation(
                 f"{100 * sm['observed']['worst']:5.1f} %"
             )
             if case.part == "main" and v == _headline(case):
-                worst_pick = (r.svbrdf, gt, ev["materials"])
+                worst_pick = (sv, gt, ev["materials"])
         result["cases"][case.name] = entry
     head_variant = _headline(cases[0])
     head = result["cases"][cases[0].name]["variants"][head_variant]["summary"]
