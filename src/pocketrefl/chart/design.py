@@ -515,8 +515,9 @@ def swap_in_capture(
                     continue
                 trial = picks[:slot] + [c] + picks[slot + 1 :]
                 e = reconstruction_errors(g, trial, k=k, D=D)
-                if best is None or float(np.mean(e)) < best[0]:
-                    best = (float(np.mean(e)), slot, c, e)
+                mean = float(np.mean(e))
+                if best is None or mean < best[0]:
+                    best = (mean, slot, c, e)
         if best is None or not np.max(best[3]) < np.max(errors):
             break
         mean, slot, c, e = best

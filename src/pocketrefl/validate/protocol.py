@@ -164,7 +164,7 @@ def plan(
             )
     if variants is None:
         return _plan(quick, parts)
-    known = list(dict.fromkeys([*VARIANTS, *SWEEP_VARIANTS]))
+    known = list(VARIANTS)  # every case's variants, the sweeps' among them
     for v in variants:
         if v not in known:
             raise InputError(
@@ -373,8 +373,8 @@ def reconstruction(
     from ..pipeline import reconstruct
     from ..svbrdf import load
 
-    path = folder / _slug(variant)
-    meta = folder / f"{_slug(variant)}.json"
+    name = _slug(variant)
+    path, meta = folder / name, folder / f"{name}.json"
     # the capture's own file time too: a capture simulated again (e.g. after its folder was
     # deleted) is reconstructed again, whatever its stamp
     made = [f.stat().st_mtime_ns for f in (Path(capture) / "capture.json",) if f.exists()]
